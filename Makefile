@@ -1,0 +1,39 @@
+# One command sets up and runs the demo (make all), one sets up and runs the tests (make test).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+CORES ?= 2
+SNAKEMAKE := $(VENV)/bin/snakemake --workflow-profile workflow/profiles/default
+
+.PHONY: all setup test bench lint dag clean
+
+all: setup
+	$(SNAKEMAKE) --cores $(CORES) all
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "Python 3.11 is required (bpy 5.0.1); set PYTHON=python3.11")'
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	rm -f $(VENV)/.installed-*
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) tests/bench/bench_tension.py
+
+lint: setup
+	$(VENV)/bin/ruff check stages tests workflow/scripts
+	$(VENV)/bin/ruff format --check stages tests workflow/scripts
+	$(VENV)/bin/snakemake --lint
+
+dag: setup
+	$(VENV)/bin/snakemake --dag mermaid-js all
+
+clean:
+	rm -rf results logs benchmarks .snakemake

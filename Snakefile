@@ -1,0 +1,18 @@
+# Mesh-tension driven expression wrinkles: the DAG. Wiring only; all logic lives in stages/.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/facemodel.smk"
+include: "workflow/rules/atlas.smk"
+
+
+rule all:
+    input:
+        all_outputs(),
+    default_target: True

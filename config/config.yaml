@@ -1,0 +1,16 @@
+# The embedded demo default: runs on a fresh machine with no external data.
+# Every key and its meaning is in workflow/schemas/config.schema.yaml.
+seed: 42
+
+model:
+  source: demo
+  resolution: 1
+
+tension:
+  strength: 1.0
+  bias: 0.0
+  expansion_iterations: 0
+  compression_iterations: 0
+
+atlas:
+  preview_size: 512

@@ -1,0 +1,17 @@
+# The same pipeline on the ICT-FaceKit model (MIT). Point model.path at your ICT-FaceKit
+# folder (the one holding FaceXModel/); it is read in place, never copied.
+#   snakemake --cores 2 --configfile config/ict.yaml all
+seed: 42
+
+model:
+  source: ict
+  path: ../shared/ict-facekit
+
+tension:
+  strength: 1.0
+  bias: 0.0
+  expansion_iterations: 0
+  compression_iterations: 0
+
+atlas:
+  preview_size: 512

@@ -1,0 +1,21 @@
+# Conda environment mirroring the pins of pyproject.toml (bpy needs Python 3.11, numpy < 2).
+#   conda env create -f environment.yml && conda activate tension-wrinkles && pip install -e .
+name: tension-wrinkles
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - numpy=1.26.4
+  - scipy=1.17.1
+  - pandas=3.0.6
+  - pyyaml=6.0.4
+  - jsonschema=4.26.0
+  - pip:
+      - snakemake==9.27.1
+      - pymeshlab==2025.7.post1
+      - OpenImageIO==3.0.21.0
+      - opencv-contrib-python-headless==4.11.0.86
+      - bpy==5.0.1
+      - pytest==9.2.0
+      - ruff==0.17.7

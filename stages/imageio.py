@@ -1,0 +1,313 @@
+"""Image files in and out, through OpenImageIO.
+
+Every texture the pipeline reads or writes goes through :func:`read_image` and
+:func:`write_image`, so the conventions are fixed in one place:
+
+* arrays are ``(H, W, C)`` ``float32`` with row 0 the **top** of the image;
+* 8/16-bit integer files are scaled to ``[0, 1]`` on read, and quantised from ``[0, 1]``
+  (clipped, rounded to nearest) on write;
+* alpha is treated as plain data: colour channels are never (un)premultiplied on the way in
+  or out, so a packed RGBA mask round-trips exactly;
+* every write is atomic (:func:`stages.io.atomic_path`): a failed write leaves the previous
+  file, if any, untouched and no temporary file behind.
+
+Float images that hold NaN or infinity are rejected on read (they would silently poison every
+later filter), and :func:`write_image` refuses to write them.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import OpenImageIO as oiio
+
+from stages.errors import InputError
+from stages.io import atomic_path
+
+__all__ = [
+    "read_image",
+    "write_image",
+    "write_preview_png",
+    "linear_to_srgb",
+    "srgb_to_linear",
+]
+
+_CHANNEL_NAMES = ("R", "G", "B", "A")
+
+_FLOAT_BASETYPES = {oiio.BASETYPE.HALF, oiio.BASETYPE.FLOAT, oiio.BASETYPE.DOUBLE}
+
+# Per format: allowed ``dtype`` values (first one is the default) and allowed compressions
+# (first one is the default; ``None`` means the format takes no compression setting).
+_EXR_DTYPES = {"half": oiio.HALF, "float": oiio.FLOAT}
+_EXR_COMPRESSIONS = ("zip", "none", "zips", "piz", "rle", "pxr24", "b44", "b44a", "dwaa", "dwab")
+_PNG_DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
+_TIFF_DTYPES = {"float": oiio.FLOAT, "half": oiio.HALF, "uint8": np.uint8, "uint16": np.uint16}
+_TIFF_COMPRESSIONS = ("zip", "none", "lzw")
+
+
+def _unassociated_config() -> oiio.ImageSpec:
+    """Reader/writer hint: keep alpha unassociated (do not premultiply colour by alpha)."""
+    spec = oiio.ImageSpec()
+    spec.attribute("oiio:UnassociatedAlpha", 1)
+    return spec
+
+
+def _normalise_size(size) -> tuple[int, int]:
+    if np.ndim(size) == 0:
+        return int(size), int(size)
+    h, w = size
+    return int(h), int(w)
+
+
+def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
+    """Read an image file into a float32 array.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Any format OpenImageIO reads (EXR, PNG, TIFF, JPEG, ...). Only the first subimage and
+        its full-resolution level are read.
+    channels : int, optional
+        Expected channel count; a file with another count is rejected.
+    size : int or (int, int), optional
+        Expected size, ``(H, W)``, or one int for a square image; a file of another size is
+        rejected.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(H, W, C)`` float32, row 0 the top of the image. Integer files are scaled to
+        ``[0, 1]`` (``value / 255`` for 8-bit, ``value / 65535`` for 16-bit); float files keep
+        their values.
+
+    Raises
+    ------
+    InputError
+        The file does not exist, OpenImageIO cannot read it (its error text is included), its
+        channel count or size is not the expected one, or a float file holds NaN/inf.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError("file does not exist", path)
+    if os.path.isdir(path):
+        raise InputError("is a directory, not an image file", path)
+
+    inp = oiio.ImageInput.open(path, _unassociated_config())
+    if inp is None:
+        msg = oiio.geterror() or "unknown error"
+        raise InputError(f"cannot open image: {msg}", path)
+    try:
+        spec = inp.spec()
+        h, w, nch = spec.height, spec.width, spec.nchannels
+        if channels is not None and nch != int(channels):
+            raise InputError(f"expected {int(channels)} channels, found {nch}", path)
+        if size is not None:
+            eh, ew = _normalise_size(size)
+            if (h, w) != (eh, ew):
+                raise InputError(
+                    f"expected size {eh}x{ew} (HxW), found {h}x{w}",
+                    path,
+                )
+        pixels = inp.read_image(0, 0, 0, nch, "float")
+        err = inp.geterror()
+        if pixels is None or err:
+            raise InputError(
+                f"cannot read image: {err or oiio.geterror() or 'unknown error'}", path
+            )
+        is_float = spec.format.basetype in _FLOAT_BASETYPES
+    finally:
+        inp.close()
+
+    array = np.asarray(pixels, dtype=np.float32)
+    if array.ndim == 2:
+        array = array[:, :, None]
+    array = array.reshape(h, w, nch)
+    if is_float:
+        bad = ~np.isfinite(array)
+        if bad.any():
+            r, c, ch = np.argwhere(bad)[0]
+            raise InputError(
+                f"{int(bad.sum())} non-finite (NaN/inf) texel value(s), first at row {r}, "
+                f"column {c}, channel {ch}",
+                path,
+            )
+    return np.ascontiguousarray(array)
+
+
+def _as_hwc(array) -> np.ndarray:
+    """Validate an image array and return it as ``(H, W, C)`` float64, C in 1..4."""
+    a = np.asarray(array)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3:
+        raise ValueError(f"image array must be (H, W) or (H, W, C), got shape {a.shape}")
+    h, w, c = a.shape
+    if h == 0 or w == 0:
+        raise ValueError(f"image array is empty, shape {a.shape}")
+    if not 1 <= c <= 4:
+        raise ValueError(f"image array must have 1 to 4 channels, got shape {a.shape}")
+    if not (a.dtype == np.bool_ or np.issubdtype(a.dtype, np.number)) or np.iscomplexobj(a):
+        raise ValueError(f"image array must be real numbers, got dtype {a.dtype}")
+    a = a.astype(np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError("image array holds NaN or infinite values")
+    return a
+
+
+def _quantise(a: np.ndarray, dtype) -> np.ndarray:
+    top = np.iinfo(dtype).max
+    return np.round(np.clip(a, 0.0, 1.0) * top).astype(dtype)
+
+
+def _pick(value, allowed, what: str, ext: str):
+    if value is None:
+        return next(iter(allowed))
+    key = str(value).lower()
+    if key not in allowed:
+        choices = ", ".join(repr(k) for k in allowed)
+        raise ValueError(f"{what} {value!r} is not supported for {ext} files (use {choices})")
+    return key
+
+
+def write_image(path, array, dtype: str | None = None, compression: str | None = None) -> None:
+    """Write an image array atomically; the format follows the file extension.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination. ``.exr``: OpenEXR, float data. ``.png``: 8-bit (or 16-bit) integer.
+        ``.tif`` / ``.tiff``: TIFF.
+    array : array_like
+        ``(H, W)`` or ``(H, W, C)`` with C in 1..4; row 0 is the top of the image. Channels are
+        named R, G, B, A (a single-channel EXR channel is named ``Y``). Must be finite.
+    dtype : str, optional
+        Stored pixel type. ``.exr``: ``'half'`` (default) or ``'float'``. ``.png``: ``'uint8'``
+        (default) or ``'uint16'``. ``.tif``: ``'float'`` (default), ``'half'``, ``'uint8'`` or
+        ``'uint16'``. Integer types store ``round(clip(x, 0, 1) * max)``.
+    compression : str, optional
+        ``.exr``: ``'zip'`` (default), ``'none'``, ``'piz'``, ``'zips'``, ``'rle'``,
+        ``'pxr24'``, ``'b44'``, ``'b44a'``, ``'dwaa'``, ``'dwab'``. ``.tif``: ``'zip'``
+        (default), ``'lzw'``, ``'none'``. ``.png`` takes none.
+
+    Raises
+    ------
+    ValueError
+        Unsupported extension, shape, dtype or compression, or non-finite values.
+    OSError
+        OpenImageIO failed to write the file (the destination is left untouched).
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    a = _as_hwc(array)
+    h, w, c = a.shape
+    names = _CHANNEL_NAMES[:c]
+
+    if ext == ".exr":
+        key = _pick(dtype, _EXR_DTYPES, "dtype", ext)
+        fmt = _EXR_DTYPES[key]
+        comp = _pick(compression, _EXR_COMPRESSIONS, "compression", ext)
+        pixels = a.astype(np.float32)
+        if c == 1:
+            names = ("Y",)
+    elif ext == ".png":
+        key = _pick(dtype, _PNG_DTYPES, "dtype", ext)
+        if compression is not None:
+            raise ValueError(f"compression is not configurable for {ext} files")
+        comp = None
+        pixels = _quantise(a, _PNG_DTYPES[key])
+        fmt = oiio.UINT8 if key == "uint8" else oiio.UINT16
+    elif ext in (".tif", ".tiff"):
+        key = _pick(dtype, _TIFF_DTYPES, "dtype", ext)
+        comp = _pick(compression, _TIFF_COMPRESSIONS, "compression", ext)
+        if key in ("uint8", "uint16"):
+            pixels = _quantise(a, _TIFF_DTYPES[key])
+            fmt = oiio.UINT8 if key == "uint8" else oiio.UINT16
+        else:
+            pixels = a.astype(np.float32)
+            fmt = _TIFF_DTYPES[key]
+    else:
+        raise ValueError(f"unsupported image extension {ext!r} for {path} (use .exr, .png, .tif)")
+
+    spec = oiio.ImageSpec(w, h, c, fmt)
+    spec.channelnames = names
+    spec.alpha_channel = 3 if c == 4 else -1
+    spec.attribute("oiio:UnassociatedAlpha", 1)
+    if comp is not None:
+        spec.attribute("compression", comp)
+
+    pixels = np.ascontiguousarray(pixels)
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None:
+            raise OSError(f"{path}: cannot create image writer: {oiio.geterror()}")
+        try:
+            if not out.open(tmp, spec):
+                raise OSError(f"{path}: cannot open for writing: {out.geterror()}")
+            if not out.write_image(pixels):
+                raise OSError(f"{path}: cannot write image: {out.geterror()}")
+        finally:
+            closed = out.close()
+        if not closed:
+            raise OSError(f"{path}: cannot finish writing image: {out.geterror()}")
+
+
+def linear_to_srgb(x) -> np.ndarray:
+    """Apply the sRGB transfer curve (encode linear light).
+
+    Parameters
+    ----------
+    x : array_like
+        Linear values, any shape. Values outside ``[0, 1]`` follow the curve's formulas
+        (negatives along the linear toe).
+
+    Returns
+    -------
+    numpy.ndarray
+        Encoded values, same shape; float32 input stays float32, other input becomes float64.
+    """
+    x = np.asarray(x)
+    dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
+    x = x.astype(np.float64)
+    high = 1.055 * np.power(np.maximum(x, 0.0031308), 1.0 / 2.4) - 0.055
+    return np.where(x <= 0.0031308, 12.92 * x, high).astype(dtype)
+
+
+def srgb_to_linear(x) -> np.ndarray:
+    """Invert the sRGB transfer curve (decode to linear light).
+
+    Parameters
+    ----------
+    x : array_like
+        sRGB-encoded values, any shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        Linear values, same shape; float32 input stays float32, other input becomes float64.
+    """
+    x = np.asarray(x)
+    dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
+    x = x.astype(np.float64)
+    high = np.power((np.maximum(x, 0.04045) + 0.055) / 1.055, 2.4)
+    return np.where(x <= 0.04045, x / 12.92, high).astype(dtype)
+
+
+def write_preview_png(path, array) -> None:
+    """Write a linear float image as an 8-bit sRGB-encoded PNG, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination ``.png`` file.
+    array : array_like
+        ``(H, W)`` or ``(H, W, C)``, C in 1..4, linear values (clipped to ``[0, 1]`` after
+        encoding). A fourth channel is alpha and is stored without the transfer curve.
+    """
+    if os.path.splitext(os.fspath(path))[1].lower() != ".png":
+        raise ValueError(f"preview must be a .png file, got {os.fspath(path)}")
+    a = _as_hwc(array)
+    encoded = linear_to_srgb(np.clip(a, 0.0, 1.0))
+    if a.shape[2] == 4:
+        encoded[:, :, 3] = a[:, :, 3]
+    write_image(path, encoded, dtype="uint8")

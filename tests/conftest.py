@@ -1,0 +1,39 @@
+"""Shared fixtures: the repository root, the ICT-FaceKit folder, built face models."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def ict_root() -> Path:
+    """ICT-FaceKit folder: $ICT_FACEKIT, else ../shared/ict-facekit beside the repository."""
+    return Path(os.environ.get("ICT_FACEKIT", ROOT.parent / "shared" / "ict-facekit"))
+
+
+@pytest.fixture(scope="session")
+def ict_path() -> Path:
+    path = ict_root()
+    if not (path / "FaceXModel" / "generic_neutral_mesh.obj").exists():
+        if os.environ.get("REQUIRE_ICT") == "1":
+            pytest.fail(f"ICT-FaceKit model missing at {path} and REQUIRE_ICT=1")
+        pytest.skip(f"ICT-FaceKit model not found at {path} (set ICT_FACEKIT)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def ict_model(ict_path):
+    from stages.facemodel.ict import load_ict
+
+    return load_ict(ict_path, progress=lambda *_: None)
+
+
+@pytest.fixture(scope="session")
+def demo_model():
+    from stages.facemodel.demo import build_demo_model
+
+    return build_demo_model()

@@ -1,0 +1,224 @@
+"""Mesh tension against analytic answers (cylinders, rotations, bends, small graphs)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stages.mesh import Polygons, edges
+from stages.tension import TensionParams, VertexGraph, tension, weights, weights_addon
+
+
+def cylinder(n_around=24, n_along=12, radius=1.0, length=4.0):
+    """Open quad cylinder along z: (V, 3) vertices, Polygons, grid shape."""
+    a = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    z = np.linspace(0, length, n_along)
+    A, Z = np.meshgrid(a, z)  # (n_along, n_around)
+    verts = np.stack([radius * np.cos(A), radius * np.sin(A), Z], -1).reshape(-1, 3)
+    i = np.arange(n_along - 1)[:, None] * n_around
+    j = np.arange(n_around)[None, :]
+    j1 = (j + 1) % n_around
+    quads = np.stack([i + j, i + j1, i + n_around + j1, i + n_around + j], -1).reshape(-1, 4)
+    return verts, Polygons.from_array(quads)
+
+
+def path_graph(n):
+    return np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+
+
+def random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q @ np.diag(np.sign(np.diag(r)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    return q
+
+
+@pytest.mark.parametrize("k", [0.5, 0.8, 1.0, 1.25, 2.0])
+def test_uniform_scale_gives_one_minus_k(k):
+    v, f = cylinder()
+    t = tension(v, v * k, edges(f))
+    np.testing.assert_allclose(t, 1 - k, atol=1e-12)
+
+
+def test_rigid_motion_gives_zero():
+    rng = np.random.default_rng(0)
+    v, f = cylinder()
+    moved = v @ random_rotation(rng).T + rng.normal(size=3) * 10
+    np.testing.assert_allclose(tension(v, moved, edges(f)), 0.0, atol=1e-12)
+
+
+def test_bent_cylinder_compresses_inside_and_expands_outside():
+    v, f = cylinder(n_around=32, n_along=40, radius=0.5, length=6.0)
+    # bend about the y axis with radius R: a point at (x, z) maps to the arc of radius R - x
+    R = 3.0
+    theta = v[:, 2] / R
+    r = R - v[:, 0]
+    bent = np.stack([R - r * np.cos(theta), v[:, 1], r * np.sin(theta)], 1)
+    t = tension(v, bent, edges(f))
+    inside = v[:, 0] > 0.45  # facing the centre of the bend
+    outside = v[:, 0] < -0.45
+    assert (t[inside] > 0.05).all()
+    assert (t[outside] < -0.05).all()
+    assert t[inside].mean() > 0 > t[outside].mean()
+
+
+def test_batched_equals_per_frame():
+    rng = np.random.default_rng(1)
+    v, f = cylinder()
+    e = edges(f)
+    frames = v + rng.normal(scale=0.05, size=(3, 5) + v.shape)
+    batched = tension(v, frames, e)
+    assert batched.shape == (3, 5, len(v))
+    single = np.stack([[tension(v, fr, e) for fr in row] for row in frames])
+    np.testing.assert_allclose(batched, single, rtol=0, atol=1e-12)
+    c_b, x_b = weights(batched, e, TensionParams(2.0, 0.1, 2, -1))
+    c_s = np.stack([[weights(t, e, TensionParams(2.0, 0.1, 2, -1))[0] for t in row] for row in single])
+    np.testing.assert_allclose(c_b, c_s)
+
+
+def test_float32_input_stays_float32():
+    v, f = cylinder()
+    t = tension(v, (v * 0.9).astype(np.float32), edges(f))
+    assert t.dtype == np.float32
+    np.testing.assert_allclose(t, 0.1, atol=1e-6)
+
+
+def test_isolated_vertex_has_zero_tension():
+    v, f = cylinder()
+    v = np.vstack([v, [[9.0, 9.0, 9.0]]])
+    t = tension(v, v * 0.5, edges(f))
+    assert t[-1] == 0.0
+    np.testing.assert_allclose(t[:-1], 0.5)
+
+
+def test_known_value_on_a_single_vertex():
+    # vertex 0 with two edges: one halves, one keeps its length -> t = 1 - (0.5 + 1) / 2
+    rest = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    deformed = np.array([[0.0, 0, 0], [0.5, 0, 0], [0, 1, 0]])
+    t = tension(rest, deformed, np.array([[0, 1], [0, 2]]))
+    assert t[0] == pytest.approx(0.25)
+    assert t[1] == pytest.approx(0.5)
+    assert t[2] == pytest.approx(0.0)
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_bad_inputs_raise():
+    v, f = cylinder()
+    e = edges(f)
+    with pytest.raises(ValueError, match="match the rest mesh"):
+        tension(v, v[:-1], e)
+    bad = v.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        tension(v, bad, e)
+    with pytest.raises(ValueError, match="NaN"):
+        tension(bad, v, e)
+    dup = v.copy()
+    dup[1] = dup[0]
+    with pytest.raises(ValueError, match="zero-length"):
+        tension(dup, v, e)
+    with pytest.raises(ValueError, match="vertices"):
+        tension(v, v, np.array([[0, len(v)]]))
+    with pytest.raises(ValueError, match=r"\(E, 2\)"):
+        tension(v, v, np.zeros((4, 3), dtype=int))
+    with pytest.raises(ValueError, match="finite"):
+        TensionParams(strength=float("nan"))
+    with pytest.raises(ValueError, match="integer"):
+        TensionParams(compression_iterations=1.5)
+    with pytest.raises(ValueError, match="unknown tension parameter"):
+        TensionParams.from_dict({"strenght": 2})
+    with pytest.raises(ValueError, match="NaN"):
+        weights(np.array([0.1, np.nan, 0.0]), path_graph(3))
+
+
+# ----------------------------------------------------------------------------- weights
+def test_strength_and_bias():
+    e = path_graph(5)
+    t = np.array([0.2, 0.1, 0.0, -0.1, -0.4])
+    c, x = weights(t, e, TensionParams(strength=2.0))
+    np.testing.assert_allclose(c, [0.4, 0.2, 0, 0, 0])
+    np.testing.assert_allclose(x, [0, 0, 0, 0.2, 0.8])
+    c, x = weights(t, e, TensionParams(strength=1.0, bias=0.1))  # bias favours compression
+    np.testing.assert_allclose(c, [0.3, 0.2, 0.1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(x, [0, 0, 0, 0, 0.3], atol=1e-12)
+    c, x = weights(t, e, TensionParams(strength=10.0))  # clipped to [0, 1]
+    assert c.max() == 1.0 and x.max() == 1.0
+
+
+def test_compression_dilation_and_erosion_on_a_path():
+    e = path_graph(9)
+    t = np.zeros(9)
+    t[3:6] = 0.5  # compressed block of three vertices in the middle
+    c, x = weights(t, e, TensionParams(compression_iterations=1))
+    np.testing.assert_allclose(c, [0, 0, 0.5, 0.5, 0.5, 0.5, 0.5, 0, 0])
+    assert not x.any()
+    c, _ = weights(t, e, TensionParams(compression_iterations=2))
+    assert np.count_nonzero(c) == 7
+    c, _ = weights(t, e, TensionParams(compression_iterations=-1))
+    np.testing.assert_allclose(c, [0, 0, 0, 0, 0.5, 0, 0, 0, 0])
+    c, _ = weights(t, e, TensionParams(compression_iterations=-2))
+    assert not c.any()
+    # expansion iterations do not touch compression
+    c, _ = weights(t, e, TensionParams(expansion_iterations=3))
+    np.testing.assert_allclose(c, np.clip(t, 0, 1))
+
+
+def test_expansion_propagates_independently():
+    e = path_graph(7)
+    t = np.array([0, 0, -0.5, -0.5, 0, 0, 0.0])
+    c, x = weights(t, e, TensionParams(expansion_iterations=1, compression_iterations=-1))
+    np.testing.assert_allclose(x, [0, 0.5, 0.5, 0.5, 0.5, 0, 0])
+    assert not c.any()
+
+
+def test_overlap_is_added_as_net():
+    # compression dilates onto a vertex that is expanded: the values add (net = c - x)
+    e = path_graph(3)
+    t = np.array([0.6, -0.2, 0.0])
+    c, x = weights(t, e, TensionParams(compression_iterations=1))
+    np.testing.assert_allclose(c, [0.6, 0.4, 0.0])
+    np.testing.assert_allclose(x, [0, 0, 0])
+    c, x = weights(np.array([0.1, -0.5, 0.0]), e, TensionParams(compression_iterations=1))
+    np.testing.assert_allclose(c, [0.1, 0, 0])
+    np.testing.assert_allclose(x, [0, 0.4, 0])
+    assert ((c == 0) | (x == 0)).all()
+
+
+def test_dilation_on_a_grid_reaches_rings():
+    n = 11
+    idx = np.arange(n * n).reshape(n, n)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+    e = edges(Polygons.from_array(quads))
+    g = VertexGraph(e, n * n)
+    seed = np.zeros(n * n)
+    seed[idx[5, 5]] = 1.0
+    grown = g.dilate(seed, 2).reshape(n, n)
+    rows, cols = np.nonzero(grown)
+    # graph distance (Manhattan on a quad grid without diagonals) <= 2
+    assert (np.abs(rows - 5) + np.abs(cols - 5) <= 2).all()
+    assert len(rows) == 13
+    np.testing.assert_array_equal(g.erode(grown.ravel(), 2).reshape(n, n), seed.reshape(n, n))
+
+
+def test_addon_semantics_differ_as_documented():
+    e = path_graph(9)
+    t = np.zeros(9)
+    t[2:7] = 0.5
+    t[0] = 5e-4  # below the add-on's 1e-3 cut
+    # bias: the add-on gives an untensioned vertex expansion equal to the bias
+    _, x = weights_addon(t, e, TensionParams(bias=0.5))
+    assert x[8] == pytest.approx(0.5)
+    _, x_paper = weights(t, e, TensionParams(bias=0.5))
+    assert x_paper[8] == 0.0
+    # erosion: -2 iterations shrink the five-vertex block by one ring (paper: two)
+    c_addon, _ = weights_addon(t, e, TensionParams(compression_iterations=-2))
+    c_paper, _ = weights(t, e, TensionParams(compression_iterations=-2))
+    assert np.count_nonzero(c_addon) == 3 and np.count_nonzero(c_paper) == 1
+    # small values dropped
+    c_addon, _ = weights_addon(t, e)
+    c_paper, _ = weights(t, e)
+    assert c_addon[0] == 0.0 and c_paper[0] == pytest.approx(5e-4)
+    # strength after propagation: same support, scaled values
+    c_addon, _ = weights_addon(t, e, TensionParams(strength=1.5, compression_iterations=1))
+    np.testing.assert_allclose(c_addon[1:8], 0.75)

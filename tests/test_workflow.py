@@ -1,0 +1,132 @@
+"""The real snakemake CLI on a temporary copy of the workflow."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+COPY = ["Snakefile", "workflow", "stages", "config", "resources"]
+
+
+def snakemake(workdir: Path, *args, check=True):
+    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture
+def workdir(tmp_path):
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
+        elif src.exists():
+            shutil.copy2(src, tmp_path / name)
+    (tmp_path / "config" / "test.yaml").write_text("atlas:\n  preview_size: 128\n")
+    return tmp_path
+
+
+def planned_jobs(output: str) -> dict:
+    """Job counts from the table a dry run prints ('job  count' rows)."""
+    jobs = {}
+    in_table = False
+    for line in output.splitlines():
+        parts = line.split()
+        if parts[:2] == ["job", "count"]:
+            in_table = True
+            continue
+        if in_table:
+            if len(parts) == 2 and parts[1].isdigit():
+                jobs[parts[0]] = int(parts[1])
+            elif parts and not set(line.strip()) <= {"-"}:
+                in_table = parts[0] != "total" and in_table
+    return jobs
+
+
+def summary(workdir: Path) -> list:
+    out = snakemake(workdir, "--configfile", "config/test.yaml", "--summary").stdout
+    return list(csv.DictReader(io.StringIO(out), delimiter="\t"))
+
+
+def test_dry_run_lists_every_job(workdir):
+    from stages.facemodel.demo import EXPRESSION_NAMES
+
+    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml")
+    jobs = planned_jobs(proc.stdout + proc.stderr)
+    assert jobs["build_face_model"] == 1
+    assert jobs["tension_atlas"] == len(EXPRESSION_NAMES)
+    assert jobs["summarize_atlas"] == 1
+    assert jobs["all"] == 1
+
+
+def test_dag_prints_dot(workdir):
+    proc = snakemake(workdir, "--dag", "--configfile", "config/test.yaml")
+    assert "digraph" in proc.stdout and "tension_atlas" in proc.stdout
+
+
+def test_run_one_target_then_edit_a_stage(workdir):
+    target = "results/atlas/eyeBlink_L/preview.png"
+    snakemake(workdir, "--configfile", "config/test.yaml", target)
+    assert (workdir / target).stat().st_size > 0
+    assert (workdir / "results/atlas/eyeBlink_L/tension.npz").exists()
+    assert (workdir / "results/model/face_model.npz").exists()
+    assert not (workdir / "results/atlas/jawOpen/preview.png").exists()
+
+    # nothing to do for the same target
+    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+    # a bare touch of a stage module reruns nothing (checksums of small inputs)
+    (workdir / "stages" / "tension.py").touch()
+    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+    # editing the tension module reruns the atlas job but not the face model
+    with open(workdir / "stages" / "tension.py", "a") as fh:
+        fh.write("\n# edited\n")
+    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    jobs = planned_jobs(proc.stdout + proc.stderr)
+    assert jobs.get("tension_atlas") == 1
+    assert "build_face_model" not in jobs
+
+    # editing the face model module reruns both
+    with open(workdir / "stages" / "facemodel" / "model.py", "a") as fh:
+        fh.write("\n# edited\n")
+    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    jobs = planned_jobs(proc.stdout + proc.stderr)
+    assert jobs.get("build_face_model") == 1 and jobs.get("tension_atlas") == 1
+
+
+def test_summary_is_a_tsv_plan(workdir):
+    rows = summary(workdir)
+    outputs = {r["output_file"]: r for r in rows}
+    assert "results/model/face_model.npz" in outputs
+    assert outputs["results/atlas/stats.csv"]["rule"] == "summarize_atlas"
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ("tension:\n  strenght: 2\n", "strenght"),
+        ("model:\n  source: blender\n", "blender"),
+        ("tension:\n  compression_iterations: 1.5\n", "compression_iterations"),
+        ("model:\n  expressions: [eyeBlink_L, notAShape]\n", "notAShape"),
+        ("atlas:\n  preview_size: 300\n", "300"),
+    ],
+)
+def test_config_errors_are_clear(workdir, config, message):
+    (workdir / "config" / "bad.yaml").write_text(config)
+    proc = snakemake(workdir, "-n", "--configfile", "config/bad.yaml", check=False)
+    assert proc.returncode != 0
+    assert message in proc.stdout + proc.stderr
+    assert not (workdir / "results").exists()

@@ -1,0 +1,18 @@
+rule build_face_model:
+    input:
+        model_inputs(),
+        code=stage_modules("mesh", "facemodel"),
+    output:
+        "results/model/face_model.npz",
+    log:
+        "logs/build_face_model/model.log",
+    benchmark:
+        "benchmarks/build_face_model/model.tsv"
+    params:
+        model=config["model"],
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    script:
+        "../scripts/build_face_model.py"
