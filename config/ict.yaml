@@ -15,3 +15,4 @@ tension:
 
 atlas:
   preview_size: 512
+  preview_gain: 5.0

@@ -96,9 +96,14 @@ def expression_stats(model: FaceModel, expression, t, compression, expansion, de
     return row
 
 
-def preview_image(model: FaceModel, compression, expansion, size: int) -> np.ndarray:
-    """UV-space preview: skin tiles side by side, compression red, expansion green."""
-    tiles = rasterize_vertex_values(model, np.stack([compression, expansion], 1), size)
+def preview_image(model: FaceModel, compression, expansion, size: int, gain: float = 1.0):
+    """UV-space preview: skin tiles side by side, compression red, expansion green.
+
+    ``gain`` multiplies the weights for display (clipped to 1): expression tension is often
+    a few percent, which would otherwise be nearly black.
+    """
+    values = np.clip(gain * np.stack([compression, expansion], 1), 0.0, 1.0)
+    tiles = rasterize_vertex_values(model, values, size)
     panels = [tension_preview(img[..., 0], img[..., 1]) for img, _ in tiles.values()]
     return np.concatenate(panels, axis=1)
 
@@ -111,6 +116,7 @@ def run_expression(
     stats_out,
     tension_params: dict | None = None,
     preview_size: int = 512,
+    preview_gain: float = 1.0,
     progress=print,
 ):
     """Compute and write the atlas entry of one expression."""
@@ -131,7 +137,7 @@ def run_expression(
                 expansion=expansion.astype(np.float32),
                 params=json.dumps(params.as_dict()),
             )
-    write_image(preview_out, preview_image(model, compression, expansion, preview_size))
+    write_image(preview_out, preview_image(model, compression, expansion, preview_size, preview_gain))
     stats = expression_stats(model, expression, t, compression, expansion, deformed)
     stats["params"] = params.as_dict()
     write_text(stats_out, json.dumps(stats, indent=2) + "\n")

@@ -37,19 +37,18 @@ def workdir(tmp_path):
 
 
 def planned_jobs(output: str) -> dict:
-    """Job counts from the table a dry run prints ('job  count' rows)."""
+    """Job counts from the 'Job stats' table that a (dry) run prints."""
     jobs = {}
-    in_table = False
-    for line in output.splitlines():
+    lines = iter(output.splitlines())
+    for line in lines:
+        if line.split()[:2] == ["job", "count"]:
+            break
+    for line in lines:
         parts = line.split()
-        if parts[:2] == ["job", "count"]:
-            in_table = True
-            continue
-        if in_table:
-            if len(parts) == 2 and parts[1].isdigit():
-                jobs[parts[0]] = int(parts[1])
-            elif parts and not set(line.strip()) <= {"-"}:
-                in_table = parts[0] != "total" and in_table
+        if not parts or parts[0] == "total":
+            break
+        if len(parts) == 2 and parts[1].isdigit():
+            jobs[parts[0]] = int(parts[1])
     return jobs
 
 
@@ -76,25 +75,25 @@ def test_dag_prints_dot(workdir):
 
 def test_run_one_target_then_edit_a_stage(workdir):
     target = "results/atlas/eyeBlink_L/preview.png"
-    snakemake(workdir, "--configfile", "config/test.yaml", target)
+    snakemake(workdir, target, "--configfile", "config/test.yaml")
     assert (workdir / target).stat().st_size > 0
     assert (workdir / "results/atlas/eyeBlink_L/tension.npz").exists()
     assert (workdir / "results/model/face_model.npz").exists()
     assert not (workdir / "results/atlas/jawOpen/preview.png").exists()
 
     # nothing to do for the same target
-    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    proc = snakemake(workdir, target, "-n", "--configfile", "config/test.yaml")
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
     # a bare touch of a stage module reruns nothing (checksums of small inputs)
     (workdir / "stages" / "tension.py").touch()
-    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    proc = snakemake(workdir, target, "-n", "--configfile", "config/test.yaml")
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
     # editing the tension module reruns the atlas job but not the face model
     with open(workdir / "stages" / "tension.py", "a") as fh:
         fh.write("\n# edited\n")
-    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    proc = snakemake(workdir, target, "-n", "--configfile", "config/test.yaml")
     jobs = planned_jobs(proc.stdout + proc.stderr)
     assert jobs.get("tension_atlas") == 1
     assert "build_face_model" not in jobs
@@ -102,7 +101,7 @@ def test_run_one_target_then_edit_a_stage(workdir):
     # editing the face model module reruns both
     with open(workdir / "stages" / "facemodel" / "model.py", "a") as fh:
         fh.write("\n# edited\n")
-    proc = snakemake(workdir, "-n", "--configfile", "config/test.yaml", target)
+    proc = snakemake(workdir, target, "-n", "--configfile", "config/test.yaml")
     jobs = planned_jobs(proc.stdout + proc.stderr)
     assert jobs.get("build_face_model") == 1 and jobs.get("tension_atlas") == 1
 
@@ -130,3 +129,19 @@ def test_config_errors_are_clear(workdir, config, message):
     assert proc.returncode != 0
     assert message in proc.stdout + proc.stderr
     assert not (workdir / "results").exists()
+
+
+@pytest.mark.ict
+def test_ict_config_runs_one_atlas_target(workdir, ict_path):
+    (workdir / "config" / "ict_test.yaml").write_text(
+        f"model:\n  source: ict\n  path: {ict_path}\natlas:\n  preview_size: 128\n"
+    )
+    proc = snakemake(workdir, "-n", "--configfile", "config/ict.yaml", "config/ict_test.yaml")
+    assert planned_jobs(proc.stdout + proc.stderr)["tension_atlas"] == 53
+    target = "results/atlas/browInnerUp_L/stats.json"
+    snakemake(workdir, target, "--configfile", "config/ict.yaml", "config/ict_test.yaml")
+    import json
+
+    stats = json.loads((workdir / target).read_text())
+    assert stats["hockey_max_compression"] > 0.05
+    assert not (workdir / "results" / "model" / "FaceXModel").exists()  # read in place

@@ -13,6 +13,7 @@ rule tension_atlas:
     params:
         tension=config["tension"],
         preview_size=config["atlas"]["preview_size"],
+        preview_gain=config["atlas"]["preview_gain"],
     threads: 1
     resources:
         mem_mb=2000,

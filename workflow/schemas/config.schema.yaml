@@ -1,4 +1,4 @@
-$schema: "http://json-schema.org/draft-07/schema#"
+$schema: "https://json-schema.org/draft/2020-12/schema"
 description: >
   Configuration of the mesh-tension wrinkle pipeline. Every key has a default here, so a config
   file only names what it changes. Unknown keys are errors (additionalProperties: false), so a
@@ -59,7 +59,7 @@ properties:
         type: number
         exclusiveMinimum: 0
         default: 1.0
-        description: Scale s of the raw tension before the split (larger: stronger wrinkles).
+        description: Scale s of the raw tension before the split (larger gives stronger wrinkles).
       bias:
         type: number
         minimum: -1
@@ -95,3 +95,10 @@ properties:
         enum: [128, 256, 512, 1024, 2048, 4096]
         default: 512
         description: Edge length in texels of each UDIM tile in the preview PNG.
+      preview_gain:
+        type: number
+        exclusiveMinimum: 0
+        default: 5.0
+        description: >
+          Display gain of the preview (weights times gain, clipped to 1). Expression tension is
+          often a few percent, which would be nearly black at gain 1. Data files are unscaled.

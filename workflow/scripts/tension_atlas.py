@@ -18,5 +18,6 @@ with stage_run(sm.log[0]) as progress:
         stats_out=sm.output.stats,
         tension_params=sm.params.tension,
         preview_size=sm.params.preview_size,
+        preview_gain=sm.params.preview_gain,
         progress=progress,
     )

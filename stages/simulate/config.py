@@ -1,0 +1,191 @@
+"""Simulator configuration: posed expressions, the identity table, config validation, seeding.
+
+Every random draw of the simulator comes from :func:`rng`, seeded by the config seed, the
+simulator's stage id, the identity index and a fixed purpose key, so that an identity's files do
+not depend on how many identities are simulated, in which order, or on how many cores.
+"""
+
+from __future__ import annotations
+
+import re
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from stages.errors import InputError
+
+#: Stage id mixed into every seed (stable across Python versions: a CRC of the stage name).
+STAGE_ID = zlib.crc32(b"simulate")
+
+#: Posed expressions as blends of ICT/ARKit-named shapes present in the ICT and demo models.
+DEFAULT_POSED_EXPRESSIONS: dict[str, dict[str, float]] = {
+    "surprise": {
+        "browInnerUp_L": 1.0,
+        "browInnerUp_R": 1.0,
+        "browOuterUp_L": 1.0,
+        "browOuterUp_R": 1.0,
+        "eyeWide_L": 0.6,
+        "eyeWide_R": 0.6,
+        "jawOpen": 0.25,
+    },
+    "smile": {
+        "mouthSmile_L": 1.0,
+        "mouthSmile_R": 1.0,
+        "cheekSquint_L": 0.7,
+        "cheekSquint_R": 0.7,
+        "eyeSquint_L": 0.3,
+        "eyeSquint_R": 0.3,
+    },
+    "frown": {
+        "browDown_L": 1.0,
+        "browDown_R": 1.0,
+        "mouthFrown_L": 0.7,
+        "mouthFrown_R": 0.7,
+    },
+    "squint": {
+        "eyeSquint_L": 1.0,
+        "eyeSquint_R": 1.0,
+        "cheekSquint_L": 0.8,
+        "cheekSquint_R": 0.8,
+        "browDown_L": 0.3,
+        "browDown_R": 0.3,
+    },
+    "blink": {"eyeBlink_L": 1.0, "eyeBlink_R": 1.0},
+    "wink_L": {"eyeBlink_L": 1.0, "eyeSquint_L": 0.5, "cheekSquint_L": 0.5, "mouthSmile_L": 0.3},
+    "wink_R": {"eyeBlink_R": 1.0, "eyeSquint_R": 0.5, "cheekSquint_R": 0.5, "mouthSmile_R": 0.3},
+    "disgust": {
+        "noseSneer_L": 1.0,
+        "noseSneer_R": 1.0,
+        "browDown_L": 0.5,
+        "browDown_R": 0.5,
+        "mouthFrown_L": 0.4,
+        "mouthFrown_R": 0.4,
+    },
+    "pucker": {"mouthPucker": 1.0},
+    "mouth_open": {"jawOpen": 1.0},
+}
+
+#: Scan folder of the neutral expression (reserved: no posed expression may use it).
+NEUTRAL = "neutral"
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+
+
+def rng(seed: int, identity_index: int, *purpose: int) -> np.random.Generator:
+    """Generator for one purpose of one identity.
+
+    Parameters
+    ----------
+    seed : int
+        Config seed.
+    identity_index : int
+        Index of the identity in the identity table.
+    purpose : int
+        Fixed keys (e.g. a purpose code, a tile, a scan index) so independent draws never share
+        a stream and adding a draw elsewhere never shifts this one.
+    """
+    return np.random.default_rng([int(seed), STAGE_ID, int(identity_index), *map(int, purpose)])
+
+
+def identity_table(
+    n_identities: int, n_with_expressions: int, expressions: Iterable[str] | None = None
+) -> list[tuple[str, bool]]:
+    """Names of the simulated identities and whether each has posed expressions.
+
+    The first ``n_with_expressions`` identities (``id000``, ``id001``, ...) get the posed
+    expressions, the rest are neutral-only. With an empty ``expressions`` list nobody does.
+
+    Returns
+    -------
+    list of (name, has_expressions)
+    """
+    n_identities = int(n_identities)
+    n_with_expressions = int(n_with_expressions)
+    if n_identities < 0 or n_with_expressions < 0:
+        raise InputError("identity counts must not be negative")
+    if n_with_expressions > n_identities:
+        raise InputError(
+            f"n_with_expressions ({n_with_expressions}) is larger than n_identities "
+            f"({n_identities})"
+        )
+    has_any = expressions is None or len(list(expressions)) > 0
+    width = max(3, len(str(max(n_identities - 1, 0))))
+    return [(f"id{i:0{width}d}", has_any and i < n_with_expressions) for i in range(n_identities)]
+
+
+def check_sim_config(
+    model_or_shapes,
+    *,
+    expressions: Sequence[str] | Mapping[str, Mapping[str, float]] = (),
+    n_identities: int = 1,
+    n_with_expressions: int = 0,
+    texture_size: int = 1024,
+    posed: Mapping[str, Mapping[str, float]] | None = None,
+    mesh_format: str = "obj",
+) -> dict[str, dict[str, float]]:
+    """Validate a simulator config and resolve the posed expressions.
+
+    Parameters
+    ----------
+    model_or_shapes : FaceModel or sequence of str
+        The face model (or its expression shape names) the expressions must use.
+    expressions : sequence of str or mapping
+        Posed expression names (looked up in ``posed``) or an explicit
+        ``{name: {shape: weight}}`` mapping.
+    n_identities, n_with_expressions : int
+        Identity counts; ``n_with_expressions <= n_identities``.
+    texture_size : int
+        Texels per tile edge; a power of two, at least 64.
+    posed : mapping, optional
+        Known posed expressions; :data:`DEFAULT_POSED_EXPRESSIONS` by default.
+    mesh_format : ``"obj"`` or ``"ply"``
+
+    Returns
+    -------
+    dict of str -> dict of str -> float
+        The resolved ``{posed name: {shape: weight}}``, in the given order.
+
+    Raises
+    ------
+    InputError
+        One clear message naming the first problem found.
+    """
+    shapes = list(getattr(model_or_shapes, "expression_names", model_or_shapes))
+    posed = DEFAULT_POSED_EXPRESSIONS if posed is None else posed
+    size = texture_size
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
+        raise InputError(f"texture_size must be an integer power of two, got {size!r}")
+    if size < 64 or size & (size - 1):
+        raise InputError(f"texture_size must be a power of two >= 64, got {size}")
+    if mesh_format not in ("obj", "ply"):
+        raise InputError(f"mesh_format must be 'obj' or 'ply', got {mesh_format!r}")
+    identity_table(n_identities, n_with_expressions)  # counts
+    if isinstance(expressions, Mapping):
+        resolved = {str(k): dict(v) for k, v in expressions.items()}
+    else:
+        if isinstance(expressions, str):
+            expressions = [expressions]
+        resolved = {}
+        for name in expressions:
+            if name not in posed:
+                raise InputError(
+                    f"unknown posed expression {name!r}; known: " + ", ".join(sorted(posed))
+                )
+            resolved[str(name)] = dict(posed[name])
+    for name, weights in resolved.items():
+        if name == NEUTRAL or not _NAME_RE.match(name):
+            raise InputError(
+                f"posed expression name {name!r} is not allowed (reserved or not a plain "
+                "folder name: letters, digits, '_' and '-')"
+            )
+        if not weights:
+            raise InputError(f"posed expression {name!r} has no shape weights")
+        for shape, w in weights.items():
+            if shape not in shapes:
+                raise InputError(
+                    f"posed expression {name!r} uses unknown shape {shape!r}; the model has: "
+                    + ", ".join(shapes)
+                )
+            if not np.isfinite(float(w)):
+                raise InputError(f"posed expression {name!r}: weight of {shape!r} is not finite")
+    return resolved
