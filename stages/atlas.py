@@ -28,7 +28,9 @@ def skin_triangles(model: FaceModel):
     uv_tris : (M, 3) int64
     """
     tri_faces = model.faces.triangle_faces()
-    skin = np.isin(np.asarray(model.materials)[model.face_materials[tri_faces]], model.skin_materials)
+    skin = np.isin(
+        np.asarray(model.materials)[model.face_materials[tri_faces]], model.skin_materials
+    )
     return model.faces.triangulate()[skin], model.uv_faces.triangulate()[skin]
 
 
@@ -137,7 +139,9 @@ def run_expression(
                 expansion=expansion.astype(np.float32),
                 params=json.dumps(params.as_dict()),
             )
-    write_image(preview_out, preview_image(model, compression, expansion, preview_size, preview_gain))
+    write_image(
+        preview_out, preview_image(model, compression, expansion, preview_size, preview_gain)
+    )
     stats = expression_stats(model, expression, t, compression, expansion, deformed)
     stats["params"] = params.as_dict()
     write_text(stats_out, json.dumps(stats, indent=2) + "\n")

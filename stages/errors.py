@@ -12,7 +12,9 @@ import os
 class InputError(ValueError):
     """Bad user input: a malformed file, a wrong shape, a config value out of range."""
 
-    def __init__(self, message: str, path: str | os.PathLike | None = None, line: int | None = None):
+    def __init__(
+        self, message: str, path: str | os.PathLike | None = None, line: int | None = None
+    ):
         self.path = None if path is None else os.fspath(path)
         self.line = line
         where = ""

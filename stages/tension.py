@@ -45,8 +45,9 @@ import scipy.sparse as sp
 from stages.errors import InputError
 from stages.mesh import vertex_adjacency
 
-#: Bytes of temporary edge vectors per chunk of frames (bounds memory of large batches).
-_CHUNK_BYTES = 64 * 2**20
+#: Bytes of vertex coordinates per chunk of frames. Small chunks keep the gathers and their
+#: temporaries in cache: measured fastest around 16 ICT frames (5 MiB) per chunk.
+_CHUNK_BYTES = 5 * 2**20
 
 
 def _check_edges(edges, n_vertices: int) -> np.ndarray:
@@ -76,6 +77,91 @@ def edge_lengths(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("...i,...i->...", d, d))
 
 
+def _check_rest(rest, edges):
+    rest = np.asarray(rest, dtype=np.float64)
+    if rest.ndim != 2 or rest.shape[1] != 3:
+        raise ValueError(f"rest must be (V, 3), got {rest.shape}")
+    edges = _check_edges(edges, rest.shape[0])
+    if not np.isfinite(rest).all():
+        raise ValueError(f"rest mesh has {int((~np.isfinite(rest)).any(1).sum())} NaN/inf vertices")
+    return rest, edges
+
+
+class TensionOperator:
+    """Precomputed sparse operators for the tension of many frames against one rest mesh.
+
+    Works in a vertex-major ``(V, F)`` layout internally: edge vectors of a chunk of frames are
+    gathers of whole rows of the ``(V, 3 f)`` coordinates, and the per-vertex mean of length
+    ratios is one sparse product with the degree-normalised incidence matrix. Both stream
+    contiguous rows of small, cache-sized chunks.
+
+    Parameters
+    ----------
+    rest : (V, 3) float
+    edges : (E, 2) int
+    dtype : float32 or float64
+    """
+
+    def __init__(self, rest, edges, dtype=np.float64):
+        rest, edges = _check_rest(rest, edges)
+        self.n_vertices = V = rest.shape[0]
+        self.edges = edges
+        self.dtype = np.dtype(dtype)
+        rest_len = edge_lengths(rest, edges)
+        zero = np.flatnonzero(rest_len <= 1e-12)
+        if zero.size:
+            a, b = edges[zero[0]]
+            raise ValueError(
+                f"rest mesh has {zero.size} zero-length edges (first: vertices {a}-{b}); "
+                "tension is undefined there: merge duplicate vertices first"
+            )
+        inc = incidence(edges, V)
+        self.degree = np.asarray(inc.sum(axis=1)).ravel()
+        inv_k = np.where(self.degree > 0, 1.0 / np.maximum(self.degree, 1), 0.0)
+        # mean of |e| / |ebar| over incident edges = (diag(1/K) Inc diag(1/|ebar|)) @ |e|
+        self.mean_ratio = (
+            (sp.diags(inv_k) @ inc @ sp.diags(1.0 / rest_len)).tocsr().astype(self.dtype)
+        )
+
+    def vertex_major(self, deformed) -> np.ndarray:
+        """Tension of frames ``(F, V, 3)`` as a vertex-major ``(V, F)`` array."""
+        deformed = np.asarray(deformed)
+        V = self.n_vertices
+        if deformed.ndim != 3 or deformed.shape[1:] != (V, 3):
+            raise ValueError(
+                f"deformed must be (..., {V}, 3) to match the rest mesh's {V} vertices, "
+                f"got {deformed.shape}"
+            )
+        if not np.isfinite(deformed).all():
+            raise ValueError("deformed mesh has NaN or infinite coordinates")
+        F = deformed.shape[0]
+        out = np.empty((V, F), dtype=self.dtype)
+        E = len(self.edges)
+        e0, e1 = self.edges[:, 0], self.edges[:, 1]
+        step = max(1, _CHUNK_BYTES // max(1, V * 3 * self.dtype.itemsize))
+        for start in range(0, F, step):  # chunks of frames bound the temporaries
+            chunk = deformed[start : start + step]
+            f = chunk.shape[0]
+            x = np.ascontiguousarray(chunk.transpose(1, 2, 0), dtype=self.dtype).reshape(V, 3 * f)
+            d = x[e1]  # row gathers of whole (3 f) coordinate rows
+            d -= x[e0]
+            d = d.reshape(E, 3, f)
+            lengths = np.sqrt(np.einsum("ecf,ecf->ef", d, d))
+            out[:, start : start + f] = self.mean_ratio @ lengths
+        np.subtract(1.0, out, out=out)
+        out[self.degree == 0] = 0.0
+        return out
+
+    def __call__(self, deformed) -> np.ndarray:
+        """Tension of ``(..., V, 3)`` frames, ``(..., V)`` (see :func:`tension`)."""
+        deformed = np.asarray(deformed)
+        batch = deformed.shape[:-2]
+        if deformed.ndim < 2:
+            raise ValueError(f"deformed must be (..., {self.n_vertices}, 3), got {deformed.shape}")
+        flat = deformed.reshape(-1, *deformed.shape[-2:])
+        return self.vertex_major(flat).T.reshape(*batch, self.n_vertices)
+
+
 def tension(rest, deformed, edges) -> np.ndarray:
     """Raw signed mesh tension of deformed meshes against a rest mesh.
 
@@ -92,7 +178,8 @@ def tension(rest, deformed, edges) -> np.ndarray:
     -------
     (..., V) float
         ``1 - mean(|e| / |ebar|)`` over each vertex's incident edges; 0 for isolated vertices.
-        float32 when ``deformed`` is float32, else float64.
+        float32 when ``deformed`` is float32, else float64. For batches it may be a transposed
+        view of a vertex-major array (values are the same).
 
     Raises
     ------
@@ -100,46 +187,16 @@ def tension(rest, deformed, edges) -> np.ndarray:
         Wrong shapes, vertex counts that do not match, NaN or infinite coordinates, or rest
         edges of zero length (the ratio is undefined there).
     """
-    rest = np.asarray(rest, dtype=np.float64)
     deformed = np.asarray(deformed)
-    if rest.ndim != 2 or rest.shape[1] != 3:
-        raise ValueError(f"rest must be (V, 3), got {rest.shape}")
+    rest, edges = _check_rest(rest, edges)
     V = rest.shape[0]
     if deformed.ndim < 2 or deformed.shape[-2:] != (V, 3):
         raise ValueError(
             f"deformed must be (..., {V}, 3) to match the rest mesh's {V} vertices, "
             f"got {deformed.shape}"
         )
-    edges = _check_edges(edges, V)
-    if not np.isfinite(rest).all():
-        raise ValueError(f"rest mesh has {int((~np.isfinite(rest)).any(1).sum())} NaN/inf vertices")
-    if not np.isfinite(deformed).all():
-        raise ValueError("deformed mesh has NaN or infinite coordinates")
     dtype = np.float32 if deformed.dtype == np.float32 else np.float64
-    rest_len = edge_lengths(rest, edges)
-    zero = np.flatnonzero(rest_len <= 1e-12)
-    if zero.size:
-        a, b = edges[zero[0]]
-        raise ValueError(
-            f"rest mesh has {zero.size} zero-length edges (first: vertices {a}-{b}); "
-            "tension is undefined there: merge duplicate vertices first"
-        )
-    inc = incidence(edges, V).astype(dtype)
-    degree = np.asarray(inc.sum(axis=1)).ravel()
-    inv_k = np.where(degree > 0, 1.0 / np.maximum(degree, 1), 0.0).astype(dtype)
-    inv_rest = (1.0 / rest_len).astype(dtype)
-
-    batch = deformed.shape[:-2]
-    frames = deformed.reshape(-1, V, 3).astype(dtype, copy=False)
-    out = np.empty((frames.shape[0], V), dtype=dtype)
-    per_frame = max(1, len(edges) * 3 * np.dtype(dtype).itemsize * 3)
-    step = max(1, _CHUNK_BYTES // per_frame)
-    for start in range(0, frames.shape[0], step):  # chunks of frames, not single frames
-        ratio = edge_lengths(frames[start : start + step], edges) * inv_rest  # (f, E)
-        sums = (inc @ ratio.T).T  # (f, V)
-        out[start : start + step] = 1.0 - sums * inv_k
-    out[:, degree == 0] = 0.0
-    return out.reshape(*batch, V)
+    return TensionOperator(rest, edges, dtype)(deformed)
 
 
 @dataclass(frozen=True)
@@ -174,7 +231,7 @@ class TensionParams:
                 raise ValueError(f"TensionParams.{name} must be an integer, got {value!r}")
 
     @classmethod
-    def from_dict(cls, values: dict | None) -> "TensionParams":
+    def from_dict(cls, values: dict | None) -> TensionParams:
         """Build from a config mapping; unknown keys are an error naming them."""
         values = dict(values or {})
         known = {f.name for f in fields(cls)}
@@ -188,7 +245,12 @@ class TensionParams:
 
 
 class VertexGraph:
-    """Vertex neighbourhoods (each vertex with itself) for morphological propagation.
+    """Vertex neighbourhoods for morphological propagation (dilation / erosion) of weights.
+
+    Neighbours are stored by *slot*: slot ``w`` holds every vertex's ``w``-th neighbour (a
+    vertex with fewer neighbours is its own neighbour there, or is left out of a sparse
+    slot), so one propagation ring is ``max valence`` vectorised gathers of whole rows of a
+    vertex-major ``(V, F)`` array; the Python loop runs over slots, never over vertices.
 
     Parameters
     ----------
@@ -199,47 +261,59 @@ class VertexGraph:
     def __init__(self, edges, n_vertices: int):
         edges = _check_edges(edges, n_vertices)
         indptr, indices = vertex_adjacency(edges, n_vertices)
-        counts = np.diff(indptr) + 1
+        degree = np.diff(indptr)
         self.n_vertices = n_vertices
-        self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        # closed neighbourhood: the vertex itself first, then its neighbours
-        rows = np.repeat(np.arange(n_vertices), np.diff(indptr))
-        order = np.argsort(np.concatenate([np.arange(n_vertices), rows]), kind="stable")
-        self.neighbourhood = np.concatenate([np.arange(n_vertices), indices])[order]
+        self.slots = []
+        for w in range(int(degree.max()) if n_vertices and degree.size else 0):
+            has = degree > w
+            neighbour = indices[indptr[:-1][has] + w]
+            if has.mean() > 0.5:  # dense slot: pad with the vertex itself
+                full = np.arange(n_vertices)
+                full[has] = neighbour
+                self.slots.append((None, full))
+            else:  # sparse slot: only the vertices that have a w-th neighbour
+                self.slots.append((np.flatnonzero(has), neighbour))
+
+    def _rings(self, vm: np.ndarray, iterations: int, ufunc) -> np.ndarray:
+        """``iterations`` rings of ``ufunc`` (maximum/minimum) on a vertex-major array."""
+        for _ in range(int(iterations)):  # rings of propagation
+            out = vm.copy()
+            for targets, neighbour in self.slots:  # neighbour slots (max valence), not vertices
+                if targets is None:
+                    ufunc(out, vm[neighbour], out=out)
+                else:
+                    out[targets] = ufunc(out[targets], vm[neighbour])
+            vm = out
+        return vm
+
+    def propagate_vertex_major(self, vm: np.ndarray, iterations: int) -> np.ndarray:
+        """Dilate (positive) or erode (negative) a vertex-major ``(V, F)`` array."""
+        if iterations >= 0:
+            return self._rings(vm, iterations, np.maximum)
+        return self._rings(vm, -iterations, np.minimum)
+
+    def _frame_major(self, values, iterations, ufunc):
+        values = np.asarray(values)
+        if values.shape[-1] != self.n_vertices:
+            raise ValueError(
+                f"values have {values.shape[-1]} vertices, the graph has {self.n_vertices}"
+            )
+        vm = np.ascontiguousarray(values.reshape(-1, self.n_vertices).T)
+        return self._rings(vm, iterations, ufunc).T.reshape(values.shape)
 
     def dilate(self, values: np.ndarray, iterations: int = 1) -> np.ndarray:
         """Neighbourhood maximum, ``iterations`` times, batched over leading axes."""
-        return self._apply(values, iterations, np.maximum)
+        return self._frame_major(values, iterations, np.maximum)
 
     def erode(self, values: np.ndarray, iterations: int = 1) -> np.ndarray:
         """Neighbourhood minimum, ``iterations`` times, batched over leading axes."""
-        return self._apply(values, iterations, np.minimum)
+        return self._frame_major(values, iterations, np.minimum)
 
     def propagate(self, values: np.ndarray, iterations: int) -> np.ndarray:
         """Dilate for positive ``iterations``, erode for negative ones."""
         if iterations >= 0:
             return self.dilate(values, iterations)
         return self.erode(values, -iterations)
-
-    def _apply(self, values, iterations, ufunc):
-        values = np.asarray(values)
-        if values.shape[-1] != self.n_vertices:
-            raise ValueError(
-                f"values have {values.shape[-1]} vertices, the graph has {self.n_vertices}"
-            )
-        if iterations == 0:
-            return values
-        batch = values.shape[:-1]
-        flat = values.reshape(-1, self.n_vertices)
-        out = np.empty_like(flat)
-        per_frame = self.neighbourhood.size * flat.itemsize
-        step = max(1, _CHUNK_BYTES // max(per_frame, 1))
-        for start in range(0, flat.shape[0], step):  # chunks of frames bound the gather's memory
-            chunk = flat[start : start + step]
-            for _ in range(int(iterations)):  # rings of propagation, not vertices
-                chunk = ufunc.reduceat(chunk[:, self.neighbourhood], self.starts, axis=-1)
-            out[start : start + step] = chunk
-        return out.reshape(*batch, self.n_vertices)
 
 
 def _graph(edges, n_vertices, graph):
@@ -259,6 +333,55 @@ def _check_t(t) -> np.ndarray:
     return t
 
 
+def _vertex_major_blocks(t: np.ndarray):
+    """Yield ``(columns, contiguous (V, f) block)`` of frame-major ``(..., V)`` tension."""
+    V = t.shape[-1]
+    vm = t.reshape(-1, V).T  # a view; contiguous when t came from tension()
+    step = max(1, _CHUNK_BYTES // max(1, V * vm.itemsize))
+    for start in range(0, vm.shape[1], step):  # chunks of frames bound the temporaries
+        cols = slice(start, start + step)
+        yield cols, np.ascontiguousarray(vm[:, cols])
+
+
+def _split(t, edges, params, graph, combine):
+    """Shared driver of :func:`weights` and :func:`weights_addon` (vertex-major blocks)."""
+    params = params or TensionParams()
+    t = _check_t(t)
+    V = t.shape[-1]
+    n_frames = t.size // V if V else 0
+    needs_graph = params.compression_iterations or params.expansion_iterations
+    graph = _graph(edges, V, graph) if needs_graph else graph
+    dtype = t.dtype if t.dtype in (np.float32, np.float64) else np.float64
+    compression = np.empty((V, n_frames), dtype=dtype)
+    expansion = np.empty((V, n_frames), dtype=dtype)
+    for cols, block in _vertex_major_blocks(t.astype(dtype, copy=False)):
+        compression[:, cols], expansion[:, cols] = combine(block, params, graph)
+    return compression.T.reshape(t.shape), expansion.T.reshape(t.shape)
+
+
+def _unit_clip(x, out=None):
+    """``clip(x, 0, 1)`` (np.clip is several times slower than maximum/minimum here)."""
+    out = np.maximum(x, 0.0, out=out)
+    return np.minimum(out, 1.0, out=out)
+
+
+def _paper_block(t, params, graph):
+    tw = t * params.strength
+    tw += params.bias
+    if not (params.compression_iterations or params.expansion_iterations):
+        # without propagation at most one of the two is non-zero, so net = tw clipped
+        expansion = _unit_clip(np.negative(tw))
+        return _unit_clip(tw, out=tw), expansion
+    compression = _unit_clip(tw)
+    expansion = _unit_clip(np.negative(tw))
+    if params.compression_iterations:
+        compression = graph.propagate_vertex_major(compression, params.compression_iterations)
+    if params.expansion_iterations:
+        expansion = graph.propagate_vertex_major(expansion, params.expansion_iterations)
+    net = compression - expansion
+    return _unit_clip(net), _unit_clip(np.negative(net, out=net), out=net)
+
+
 def weights(t, edges, params: TensionParams | None = None, graph: VertexGraph | None = None):
     """Compression and expansion weights from raw tension, as the paper describes.
 
@@ -276,14 +399,21 @@ def weights(t, edges, params: TensionParams | None = None, graph: VertexGraph | 
     -------
     compression, expansion : (..., V) float, each in [0, 1]; at most one is non-zero per vertex.
     """
-    params = params or TensionParams()
-    t = _check_t(t)
-    graph = _graph(edges, t.shape[-1], graph)
-    tw = params.strength * t + params.bias
-    compression = graph.propagate(np.clip(tw, 0.0, 1.0), params.compression_iterations)
-    expansion = graph.propagate(np.clip(-tw, 0.0, 1.0), params.expansion_iterations)
-    net = compression - expansion
-    return np.clip(net, 0.0, 1.0), np.clip(-net, 0.0, 1.0)
+    return _split(t, edges, params, graph, _paper_block)
+
+
+def _addon_block(t, params, graph):
+    t = np.where(np.abs(t) <= 1e-3, 0.0, t).astype(t.dtype, copy=False)
+
+    def propagate(x, n):
+        if n == 0:
+            return x
+        return graph.propagate_vertex_major(x, n if n > 0 else min(0, n + 1))
+
+    compression = propagate(_unit_clip(t - params.bias), params.compression_iterations)
+    expansion = propagate(_unit_clip(params.bias - t), params.expansion_iterations)
+    net = params.strength * (compression - expansion)
+    return _unit_clip(net), _unit_clip(np.negative(net, out=net), out=net)
 
 
 def weights_addon(t, edges, params: TensionParams | None = None, graph: VertexGraph | None = None):
@@ -291,15 +421,26 @@ def weights_addon(t, edges, params: TensionParams | None = None, graph: VertexGr
 
     Same signature and outputs as :func:`weights`.
     """
-    params = params or TensionParams()
-    t = _check_t(t)
-    graph = _graph(edges, t.shape[-1], graph)
-    t = np.where(np.abs(t) <= 1e-3, 0.0, t)
+    return _split(t, edges, params, graph, _addon_block)
 
-    def _propagate(x, n):
-        return graph.propagate(x, n if n >= 0 else min(0, n + 1))
 
-    compression = _propagate(np.clip(t - params.bias, 0.0, 1.0), params.compression_iterations)
-    expansion = _propagate(np.clip(params.bias - t, 0.0, 1.0), params.expansion_iterations)
-    net = params.strength * (compression - expansion)
-    return np.clip(net, 0.0, 1.0), np.clip(-net, 0.0, 1.0)
+def tension_weights(rest, deformed, edges, params: TensionParams | None = None, graph=None):
+    """Raw tension and weights of a batch of frames in one pass (the fast path for renders).
+
+    Parameters
+    ----------
+    rest : (V, 3) float
+    deformed : (F, V, 3) float
+    edges : (E, 2) int
+    params : TensionParams
+    graph : VertexGraph, optional
+
+    Returns
+    -------
+    t, compression, expansion : (F, V) float (transposed views of vertex-major arrays)
+    """
+    deformed = np.asarray(deformed)
+    dtype = np.float32 if deformed.dtype == np.float32 else np.float64
+    t = TensionOperator(rest, edges, dtype)(deformed)
+    compression, expansion = weights(t, edges, params, graph)
+    return t, compression, expansion

@@ -71,7 +71,9 @@ def test_ict_regions_are_plausible(ict_model):
 @pytest.mark.ict
 def test_ict_brows_up_compress_the_forehead(ict_model):
     m = ict_model
-    t = tension(m.template, m.vertices(expression={"browInnerUp_L": 1, "browInnerUp_R": 1}), m.edges)
+    t = tension(
+        m.template, m.vertices(expression={"browInnerUp_L": 1, "browInnerUp_R": 1}), m.edges
+    )
     lm = m.template[m.landmarks]
     forehead = m.regions["hockey"] & (m.template[:, 1] > lm[19, 1] + 0.5)
     assert t[forehead].mean() > 0

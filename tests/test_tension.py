@@ -73,7 +73,9 @@ def test_batched_equals_per_frame():
     single = np.stack([[tension(v, fr, e) for fr in row] for row in frames])
     np.testing.assert_allclose(batched, single, rtol=0, atol=1e-12)
     c_b, x_b = weights(batched, e, TensionParams(2.0, 0.1, 2, -1))
-    c_s = np.stack([[weights(t, e, TensionParams(2.0, 0.1, 2, -1))[0] for t in row] for row in single])
+    c_s = np.stack(
+        [[weights(t, e, TensionParams(2.0, 0.1, 2, -1))[0] for t in row] for row in single]
+    )
     np.testing.assert_allclose(c_b, c_s)
 
 

@@ -31,7 +31,11 @@ SKIN_MATERIALS = ["M_Face", "M_BackHead"]
 
 def _model_dir(root: str) -> str:
     root = os.fspath(root)
-    folder = os.path.join(root, "FaceXModel") if os.path.isdir(os.path.join(root, "FaceXModel")) else root
+    folder = (
+        os.path.join(root, "FaceXModel")
+        if os.path.isdir(os.path.join(root, "FaceXModel"))
+        else root
+    )
     neutral = os.path.join(folder, "generic_neutral_mesh.obj")
     if not os.path.exists(neutral):
         raise InputError(

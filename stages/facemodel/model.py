@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -88,7 +88,9 @@ class FaceModel:
         if self.template.ndim != 2 or self.template.shape[1] != 3:
             raise ValueError(f"template must be (V, 3), got {self.template.shape}")
         self.identity_basis = np.asarray(self.identity_basis, dtype=np.float32).reshape(-1, V, 3)
-        self.expression_basis = np.asarray(self.expression_basis, dtype=np.float32).reshape(-1, V, 3)
+        self.expression_basis = np.asarray(self.expression_basis, dtype=np.float32).reshape(
+            -1, V, 3
+        )
         self.identity_names = [str(n) for n in self.identity_names]
         self.expression_names = [str(n) for n in self.expression_names]
         if len(self.identity_names) != len(self.identity_basis):
@@ -247,7 +249,9 @@ def load(path) -> FaceModel:
     except Exception as exc:  # noqa: BLE001 - any failure means an unreadable model file
         raise InputError(f"not a readable face model .npz ({exc})", path) from exc
     if header.get("format_version") != FORMAT_VERSION:
-        raise InputError(f"face model format {header.get('format_version')} is not {FORMAT_VERSION}", path)
+        raise InputError(
+            f"face model format {header.get('format_version')} is not {FORMAT_VERSION}", path
+        )
     return FaceModel(
         name=header["name"],
         template=data["template"],

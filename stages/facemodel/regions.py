@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 RIGHT_EYE = np.arange(36, 42)  # subject's right: 36 outer corner, 39 inner corner
 LEFT_EYE = np.arange(42, 48)  # subject's left: 42 inner corner, 45 outer corner
 OUTER_LIPS = np.arange(48, 60)
@@ -57,7 +56,9 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
     return np.linalg.norm(ap - s[..., None] * ab, axis=-1).min(axis=1)
 
 
-def landmark_regions(vertices: np.ndarray, landmarks: np.ndarray, face: np.ndarray, skin: np.ndarray):
+def landmark_regions(
+    vertices: np.ndarray, landmarks: np.ndarray, face: np.ndarray, skin: np.ndarray
+):
     """Face regions from landmarks, for a face looking toward +z with y up.
 
     Parameters
@@ -119,7 +120,9 @@ LID_LANDMARKS = {
 }
 
 
-def eyelid_chains(vertices: np.ndarray, edges: np.ndarray, landmarks: np.ndarray, allowed=None) -> dict:
+def eyelid_chains(
+    vertices: np.ndarray, edges: np.ndarray, landmarks: np.ndarray, allowed=None
+) -> dict:
     """Eyelid vertex chains as shortest edge paths through the lid landmarks.
 
     Each lid runs from the inner to the outer eye corner through its two lid landmarks
@@ -164,7 +167,7 @@ def eyelid_chains(vertices: np.ndarray, edges: np.ndarray, landmarks: np.ndarray
     for name, seq in LID_LANDMARKS.items():
         ids = [int(landmarks[i]) for i in seq]
         chain = [ids[0]]
-        for a, b in zip(ids[:-1], ids[1:]):
+        for a, b in zip(ids[:-1], ids[1:], strict=True):
             chain += path(a, b)[1:]
         out[name] = np.asarray(chain, dtype=np.int64)
     return out

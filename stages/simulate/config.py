@@ -186,6 +186,10 @@ def check_sim_config(
                     f"posed expression {name!r} uses unknown shape {shape!r}; the model has: "
                     + ", ".join(shapes)
                 )
-            if not np.isfinite(float(w)):
-                raise InputError(f"posed expression {name!r}: weight of {shape!r} is not finite")
+            try:
+                weights[shape] = float(w)
+            except (TypeError, ValueError):
+                weights[shape] = float("nan")
+            if not np.isfinite(weights[shape]):
+                raise InputError(f"posed expression {name!r}: weight of {shape!r} is not a finite number")
     return resolved

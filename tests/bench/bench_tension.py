@@ -46,7 +46,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--loop-frames", type=int, default=3)
-    ap.add_argument("--ict", default=os.environ.get("ICT_FACEKIT", ROOT.parent / "shared" / "ict-facekit"))
+    ap.add_argument(
+        "--ict", default=os.environ.get("ICT_FACEKIT", ROOT.parent / "shared" / "ict-facekit")
+    )
     args = ap.parse_args()
 
     if (Path(args.ict) / "FaceXModel").exists():
@@ -97,7 +99,9 @@ def main():
     for k in range(args.loop_frames):
         ref = loop_tension(rest, frames[k].tolist(), vertex_edges)
     loop_per = (time.perf_counter() - t0) / args.loop_frames * 1e6
-    np.testing.assert_allclose(ref, tension(model.template, frames[args.loop_frames - 1], e), atol=1e-5)
+    np.testing.assert_allclose(
+        ref, tension(model.template, frames[args.loop_frames - 1], e), atol=1e-5
+    )
     t0 = time.perf_counter()
     tension(model.template, frames, e)
     vec_per = (time.perf_counter() - t0) / args.frames * 1e6

@@ -14,6 +14,8 @@ rule tension_atlas:
         tension=config["tension"],
         preview_size=config["atlas"]["preview_size"],
         preview_gain=config["atlas"]["preview_gain"],
+    conda:
+        "../../environment.yml"
     threads: 1
     resources:
         mem_mb=2000,
@@ -34,6 +36,8 @@ rule summarize_atlas:
         "logs/summarize_atlas/stats.log",
     benchmark:
         "benchmarks/summarize_atlas/stats.tsv"
+    conda:
+        "../../environment.yml"
     threads: 1
     resources:
         mem_mb=1000,

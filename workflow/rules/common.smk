@@ -20,13 +20,13 @@ wildcard_constraints:
 
 def stage_modules(*names):
     """Source files of the stage modules a rule runs (editing one reruns its jobs)."""
-    files = [os.path.join(STAGES, "__init__.py"), os.path.join(STAGES, "errors.py"), os.path.join(STAGES, "io.py")]
+    files = [os.path.join(STAGES, f) for f in ("__init__.py", "errors.py", "io.py", "logs.py")]
     for name in names:
         path = os.path.join(STAGES, *name.split("."))
         if os.path.isdir(path):
-            files += sorted(os.path.join(path, f) for f in os.listdir(path) if f.endswith(".py"))
+            files.extend(sorted(os.path.join(path, f) for f in os.listdir(path) if f.endswith(".py")))
         else:
-            files.append(path + ".py")
+            files.append(f"{path}.py")
     return files
 
 

@@ -10,6 +10,8 @@ rule build_face_model:
         "benchmarks/build_face_model/model.tsv"
     params:
         model=config["model"],
+    conda:
+        "../../environment.yml"
     threads: 1
     resources:
         mem_mb=4000,

@@ -1,0 +1,134 @@
+"""Scan artefacts an artist would clean, composed in model UV with an exact binary mask.
+
+Hair strands at the hairline, temples, ears and scalp (thin dark curves, raised), stubble on the
+neck (some identities), isolated speckle texels everywhere (fewer on the face) and a few
+specular blobs on the face (bright albedo). The raw textures equal the true ones outside the
+mask, bit for bit.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .skin import ZONES, Identity
+
+_Z = {name: i for i, name in enumerate(ZONES)}
+
+
+def _strands(g, zone: np.ndarray, count: int, length: float, width: int) -> np.ndarray:
+    """Mask of ``count`` thin curved strands starting inside ``zone``, (S, S) bool."""
+    S = zone.shape[0]
+    starts = np.flatnonzero(zone.reshape(-1))
+    mask = np.zeros((S, S), np.uint8)
+    if count <= 0 or starts.size == 0:
+        return mask.astype(bool)
+    n_pts = 8
+    start = g.choice(starts, size=count)
+    y0, x0 = np.divmod(start, S)
+    heading = g.uniform(0, 2 * np.pi, count)[:, None] + np.cumsum(
+        g.normal(0, 0.25, (count, n_pts - 1)), axis=1
+    )
+    step = (length * g.uniform(0.4, 1.2, count) / (n_pts - 1))[:, None]
+    xs = x0[:, None] + np.concatenate(
+        [np.zeros((count, 1)), np.cumsum(step * np.cos(heading), 1)], 1
+    )
+    ys = y0[:, None] + np.concatenate(
+        [np.zeros((count, 1)), np.cumsum(step * np.sin(heading), 1)], 1
+    )
+    pts = np.stack([xs, ys], axis=-1).round().astype(np.int32)
+    cv2.polylines(mask, list(pts), False, 255, thickness=width, lineType=cv2.LINE_8)
+    return mask > 0
+
+
+def artefact_layers(
+    g: np.random.Generator,
+    identity: Identity,
+    zones: np.ndarray,
+    covered: np.ndarray,
+    albedo: np.ndarray,
+    displacement: np.ndarray,
+    hair: np.random.Generator,
+):
+    """Raw textures of one tile: the true ones with artefacts composed in.
+
+    Parameters
+    ----------
+    g : Generator
+        Per-scan draws (speckle, specular blobs, strand jitter).
+    identity : Identity
+    zones : (S, S, 7) float32
+        Rasterised :data:`stages.simulate.skin.ZONES`.
+    covered : (S, S) bool
+    albedo : (S, S, 3) float32
+    displacement : (S, S) float32
+        True textures.
+    hair : Generator
+        Per-identity draws (the person's hair is the same in every scan).
+
+    Returns
+    -------
+    raw_albedo : (S, S, 3) float32
+    raw_displacement : (S, S) float32
+    mask : (S, S) bool
+    stats : dict of str -> int
+        Texel counts per artefact kind.
+    """
+    S = covered.shape[0]
+    k = S / 1024.0
+    width = max(1, int(round(k)))
+    hair_zone = (zones[..., _Z["hair"]] > 0.5) & covered
+    neck = (zones[..., _Z["neck"]] > 0.5) & covered
+    hockey = (zones[..., _Z["hockey"]] > 0.5) & covered
+    area = max(int(covered.sum()), 1)
+
+    # hair strands: the identity's own strands plus a few that moved in this scan
+    n_hair = int(identity.hair_density * 700 * hair_zone.sum() / float(S * S))
+    strands = _strands(hair, hair_zone, n_hair, 60 * k, width)
+    strands |= _strands(g, hair_zone, max(n_hair // 10, 1), 60 * k, width)
+    strands &= covered & ~hockey
+    stubble = np.zeros_like(covered)
+    if identity.stubble:
+        dots = (g.uniform(size=(S, S)) < 0.03).astype(np.uint8)
+        dots = cv2.dilate(dots, np.ones((width, width), np.uint8)) > 0
+        stubble = dots & neck & ~hockey
+    inside = 0.25  # relative speckle density inside the hockey mask
+    p_speckle = 3e-4 * np.where(hockey, inside, 1.0)
+    speckle = (g.uniform(size=(S, S)) < p_speckle) & covered
+    # specular blobs on the face
+    blobs = np.zeros((S, S), np.float32)
+    face_texels = np.flatnonzero(hockey.reshape(-1))
+    if face_texels.size:
+        n_blobs = int(g.integers(2, 6))
+        yy, xx = np.divmod(g.choice(face_texels, n_blobs), S)
+        for y, x, r in zip(yy, xx, g.uniform(3, 9, n_blobs) * k, strict=True):  # a few blobs
+            y0, y1 = max(0, int(y - 3 * r)), min(S, int(y + 3 * r) + 1)
+            x0, x1 = max(0, int(x - 3 * r)), min(S, int(x + 3 * r) + 1)
+            gy, gx = np.mgrid[y0:y1, x0:x1]
+            blob = np.exp(-((gy - y) ** 2 + (gx - x) ** 2) / (2 * r * r)).astype(np.float32)
+            blobs[y0:y1, x0:x1] = np.maximum(blobs[y0:y1, x0:x1], blob)
+    specular = (blobs > 0.15) & covered
+
+    raw_a = albedo.copy()
+    raw_d = displacement.copy()
+    hair_rgb = identity.hair_colour.astype(np.float32)
+    raw_a[strands] = hair_rgb * g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(np.float32)
+    raw_d[strands] += 0.02
+    raw_a[stubble] *= 0.35
+    raw_d[stubble] += 0.004
+    n_sp = int(speckle.sum())
+    raw_a[speckle] = g.uniform(0.0, 1.0, (n_sp, 1)).astype(np.float32) * np.ones(3, np.float32)
+    raw_d[speckle] += g.normal(0.0, 0.03, n_sp).astype(np.float32)
+    raw_a[specular] += (0.6 * blobs[specular])[:, None]
+    raw_d[specular] += (0.004 * blobs[specular]).astype(np.float32)
+    mask = strands | stubble | speckle | specular
+    stats = {
+        "hair": int(strands.sum()),
+        "stubble": int(stubble.sum()),
+        "speckle": int(n_sp),
+        "specular": int(specular.sum()),
+        "total": int(mask.sum()),
+        "inside_hockey": int((mask & hockey).sum()),
+        "skin_texels": area,
+    }
+    return raw_a, raw_d, mask, stats

@@ -1,0 +1,349 @@
+"""Simulate one identity's scan library: raw scans in the real-scan input layout plus truth.
+
+See :func:`simulate_identity` for the layout. The identity folder is built beside its final
+place (``out_dir/.<identity>.partial-XXXX``) and renamed into place only when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+
+import cv2
+import numpy as np
+
+from stages.imageio import write_preview_png
+from stages.io import write_text
+from stages.mesh import Mesh, write_mesh
+from stages.uvraster import barycentric_lookup, pad_islands
+
+from .artefacts import artefact_layers
+from .exr import write_image
+from .config import NEUTRAL, check_sim_config, rng
+from .fields import sample_bilinear, smooth_noise, tile_atlases, uv_tile, uv_to_pixel
+from .scan import apply_pose, build_geometry, random_pose, vertex_normals
+from .skin import P_HAIR, P_PHASE, P_SCAN, sample_identity, tile_base
+from .wrinkles import expression_textures, tile_wrinkles, vertex_fields
+
+FORMAT_VERSION = 1
+SENSOR_NOISE_CM = 0.01
+LANDMARK_NOISE_CM = 0.08  # per axis: about 1.4 mm in 3D
+
+
+def _json(path, obj) -> None:
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _file_list(root) -> dict[str, str]:
+    out = {}
+    for folder, dirs, files in os.walk(root):
+        dirs.sort()
+        for name in sorted(files):
+            full = os.path.join(folder, name)
+            out[os.path.relpath(full, root).replace(os.sep, "/")] = _sha256(full)
+    return out
+
+
+def _preview_tile(img: np.ndarray, size: int = 256) -> np.ndarray:
+    img = np.asarray(img, dtype=np.float32)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    if img.shape[2] == 1:
+        img = np.repeat(img, 3, axis=2)
+    return cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+
+
+def simulate_identity(
+    model,
+    identity: str,
+    out_dir,
+    *,
+    seed: int,
+    identity_index: int,
+    expressions: dict[str, dict[str, float]],
+    texture_size: int = 1024,
+    mesh_format: str = "obj",
+    write_landmarks: bool = True,
+    subdivisions: int = 1,
+    progress=print,
+) -> dict:
+    """Simulate the scans of one identity and write ``out_dir/<identity>/`` atomically.
+
+    Parameters
+    ----------
+    model : FaceModel
+    identity : str
+        Folder name (``id000``, ...).
+    out_dir : path
+        Scan library root.
+    seed : int
+        Config seed; with ``identity_index`` it fixes every random draw.
+    identity_index : int
+        Index of the identity (see :func:`stages.simulate.identity_table`).
+    expressions : dict of str -> dict of str -> float
+        Posed expression name -> model shape weights; empty for a neutral-only identity.
+    texture_size : int
+        Texels per tile edge of every texture (a power of two).
+    mesh_format : ``"obj"`` or ``"ply"``
+    write_landmarks : bool
+        Write the noisy ``landmarks.json`` beside each scan.
+    subdivisions : int
+        1-to-4 splits of the skin surface for the scan topology.
+    progress : callable
+        Receives one line of text per step.
+
+    Returns
+    -------
+    dict
+        The manifest (also written to ``<identity>/manifest.json``).
+
+    Notes
+    -----
+    Layout of ``<identity>/``::
+
+        neutral/scan.obj, albedo.exr, displacement.exr, landmarks.json
+        neutral/clean_albedo.<tile>.exr, clean_displacement.<tile>.exr   (model UV)
+        <expression>/scan.obj, albedo.exr, displacement.exr, landmarks.json
+        manifest.json, preview.png
+        truth/identity.json
+        truth/<scan>/vertices.npy, transform.json, expression.json, artefacts.json
+        truth/<scan>/albedo.<tile>.exr, displacement.<tile>.exr
+        truth/<scan>/raw_albedo.<tile>.exr, raw_displacement.<tile>.exr
+        truth/<scan>/artefacts.<tile>.png, artefacts_scan.png
+        truth/<expression>/wrinkle_displacement.<tile>.exr, wrinkle_albedo.<tile>.exr
+        truth/<expression>/compression.<tile>.exr   (tension >= 0, unit direction x, y)
+        truth/<expression>/tension.npy
+    """
+    expressions = check_sim_config(
+        model, expressions=dict(expressions), texture_size=texture_size, mesh_format=mesh_format
+    )
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    final = os.path.join(out_dir, identity)
+    for stale in os.listdir(out_dir):  # left by a killed run of this identity
+        if stale.startswith((f".{identity}.partial-", f".{identity}.old-")):
+            shutil.rmtree(os.path.join(out_dir, stale), ignore_errors=True)
+    partial = tempfile.mkdtemp(prefix=f".{identity}.partial-", dir=out_dir)
+    try:
+        manifest = _simulate_into(
+            model,
+            identity,
+            partial,
+            seed=int(seed),
+            index=int(identity_index),
+            expressions=expressions,
+            size=int(texture_size),
+            mesh_format=mesh_format,
+            write_landmarks=write_landmarks,
+            levels=int(subdivisions),
+            progress=progress,
+        )
+        old = None
+        if os.path.exists(final):
+            old = tempfile.mkdtemp(prefix=f".{identity}.old-", dir=out_dir)
+            os.rmdir(old)
+            os.replace(final, old)
+        os.replace(partial, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    progress(f"{identity}: wrote {final} ({len(manifest['files'])} files)")
+    return manifest
+
+
+def _simulate_into(
+    model,
+    identity: str,
+    root: str,
+    *,
+    seed: int,
+    index: int,
+    expressions: dict,
+    size: int,
+    mesh_format: str,
+    write_landmarks: bool,
+    levels: int,
+    progress,
+) -> dict:
+    """Write every file of one identity under ``root`` (the partial folder)."""
+    person = sample_identity(model, seed, index)
+    tiles = list(model.skin_tiles)
+    neutral_v = model.vertices(identity=person.coefficients)
+    _json(os.path.join(root, "truth", "identity.json"), {"identity": identity, **person.to_json()})
+    progress(
+        f"{identity}: age {person.age:.0f}, tone {np.round(person.tone, 3).tolist()}, "
+        f"{len(expressions)} expressions, {size} px, tiles {tiles}"
+    )
+    atlases = tile_atlases(model, size)
+    bases = {t: tile_base(model, person, atlases[t], neutral_v, seed, index) for t in tiles}
+    k = size / 1024.0
+    warps, mods = {}, {}
+    for t in tiles:
+        g = rng(seed, index, P_PHASE, t, 1)
+        spacing_px = person.wrinkle_spacing / bases[t].cm_per_texel
+        warps[t] = 1.5 * spacing_px * smooth_noise(g, size, 200 * k, 2)
+        mods[t] = np.clip(1.0 + 0.3 * smooth_noise(g, size, 40 * k)[..., 0], 0.3, 1.6)
+    neutral_textures = {}
+    scans = [(NEUTRAL, {})] + list(expressions.items())
+    preview = {}
+    all_stats = {}
+    for si, (name, weights) in enumerate(scans):  # one scan after another bounds memory
+        g = rng(seed, index, P_SCAN, si)
+        verts = model.vertices(identity=person.coefficients, expression=weights or None)
+        tdir = os.path.join(root, "truth", name)
+        sdir = os.path.join(root, name)
+        os.makedirs(sdir, exist_ok=True)
+        os.makedirs(tdir, exist_ok=True)
+        np.save(os.path.join(tdir, "vertices.npy"), verts.astype(np.float64))
+        _json(os.path.join(tdir, "expression.json"), {"name": name, "weights": weights})
+        vfields = None
+        if weights:
+            t, vfields = vertex_fields(model, neutral_v, verts)
+            np.save(os.path.join(tdir, "tension.npy"), t.astype(np.float32))
+        geo = build_geometry(model, verts, g, levels=levels)
+        vtile = uv_tile(geo.vertex_model_uv)
+        ttile = uv_tile(geo.corner_model_uv.mean(axis=1))
+        vdisp = np.zeros(len(geo.vertices), np.float32)
+        tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, size, 1001)
+        tri_s, bary_s = tri_s.reshape(-1), bary_s.reshape(-1, 3)
+        covered_s = np.flatnonzero(tri_s >= 0)
+        texel_muv = np.einsum(
+            "nk,nkc->nc", bary_s[covered_s], geo.corner_model_uv[tri_s[covered_s]]
+        )
+        texel_tile = ttile[tri_s[covered_s]]
+        scan_alb = np.zeros((size * size, 3), np.float32)
+        scan_disp = np.zeros((size * size, 1), np.float32)
+        scan_mask = np.zeros((size * size, 1), np.float32)
+        stats = {}
+        for tile in tiles:  # one tile at a time
+            base, atlas = bases[tile], atlases[tile]
+            wr = None
+            if vfields is not None:
+                wr = tile_wrinkles(
+                    atlas,
+                    vfields,
+                    warps[tile],
+                    depth=person.wrinkle_depth,
+                    spacing_px=person.wrinkle_spacing / base.cm_per_texel,
+                    modulation=mods[tile],
+                )
+            albedo, disp = expression_textures(base, wr)
+            raw_a, raw_d, mask, st = artefact_layers(
+                rng(seed, index, P_SCAN, si, tile),
+                person,
+                base.zones,
+                atlas.covered,
+                albedo,
+                disp,
+                hair=rng(seed, index, P_HAIR, tile),
+            )
+            stats[str(tile)] = st
+            write_image(os.path.join(tdir, f"albedo.{tile}.exr"), albedo)
+            write_image(os.path.join(tdir, f"displacement.{tile}.exr"), disp)
+            write_image(os.path.join(tdir, f"raw_albedo.{tile}.exr"), raw_a)
+            write_image(os.path.join(tdir, f"raw_displacement.{tile}.exr"), raw_d)
+            write_image(os.path.join(tdir, f"artefacts.{tile}.png"), mask.astype(np.float32))
+            if wr is None:
+                neutral_textures[tile] = (albedo, disp)
+                write_image(os.path.join(sdir, f"clean_albedo.{tile}.exr"), albedo)
+                write_image(os.path.join(sdir, f"clean_displacement.{tile}.exr"), disp)
+            else:
+                na, nd = neutral_textures[tile]
+                write_image(os.path.join(tdir, f"wrinkle_displacement.{tile}.exr"), disp - nd)
+                write_image(os.path.join(tdir, f"wrinkle_albedo.{tile}.exr"), albedo - na)
+                comp = np.concatenate([wr.compression[..., None], wr.direction], axis=-1)
+                write_image(os.path.join(tdir, f"compression.{tile}.exr"), comp, dtype="float")
+                if si == 1:
+                    preview["wrinkle"] = disp - nd
+            if tile == tiles[0] and si == 0:
+                preview["clean"] = albedo
+            # displacement at the scan vertices and raw textures at the scan texels of this tile
+            sel = np.flatnonzero(vtile == tile)
+            col, row = uv_to_pixel(geo.vertex_model_uv[sel], size, tile)
+            vdisp[sel] = sample_bilinear(disp, col, row)[:, 0]
+            tsel = np.flatnonzero(texel_tile == tile)
+            col, row = uv_to_pixel(texel_muv[tsel], size, tile)
+            dst = covered_s[tsel]
+            scan_alb[dst] = sample_bilinear(raw_a, col, row)
+            scan_disp[dst] = sample_bilinear(raw_d, col, row)
+            scan_mask[dst] = sample_bilinear(mask.astype(np.float32), col, row)
+            del albedo, disp, raw_a, raw_d, mask, wr
+        all_stats[name] = stats
+        _json(os.path.join(tdir, "artefacts.json"), stats)
+
+        # geometry: displaced along normals, sensor noise, rigid pose
+        normals = vertex_normals(geo.vertices, geo.tris)
+        pts = geo.vertices + normals * vdisp[:, None].astype(np.float64)
+        pts += g.normal(0.0, SENSOR_NOISE_CM, pts.shape)
+        pose = random_pose(g)
+        _json(os.path.join(tdir, "transform.json"), {**pose, "convention": "scan = scale * R @ model + t"})
+        mesh = Mesh(vertices=apply_pose(pts, pose), faces=geo.tris, uvs=geo.uvs)
+        write_mesh(os.path.join(sdir, f"scan.{mesh_format}"), mesh)
+        if write_landmarks:
+            lm = verts[model.landmarks] + g.normal(0.0, LANDMARK_NOISE_CM, (68, 3))
+            _json(
+                os.path.join(sdir, "landmarks.json"),
+                {"convention": "ibug68", "points": np.round(apply_pose(lm, pose), 6).tolist()},
+            )
+        cov = (tri_s >= 0).reshape(size, size)
+        pad = max(4, size // 128)
+        alb_img = pad_islands(scan_alb.reshape(size, size, 3), cov, iterations=pad)
+        disp_img = pad_islands(scan_disp.reshape(size, size, 1), cov, iterations=pad)
+        write_image(os.path.join(sdir, "albedo.exr"), alb_img)
+        write_image(os.path.join(sdir, "displacement.exr"), disp_img)
+        write_image(
+            os.path.join(tdir, "artefacts_scan.png"),
+            (scan_mask.reshape(size, size) > 0.5).astype(np.float32),
+        )
+        if si == 0:
+            preview["raw"] = alb_img
+        total = sum(s["total"] for s in stats.values())
+        progress(
+            f"{identity}/{name}: scan {len(geo.vertices)} vertices {len(geo.tris)} triangles, "
+            f"scale {pose['scale']:.3g}, artefact texels {total}"
+        )
+        del scan_alb, scan_disp, scan_mask, tri_s, bary_s, texel_muv
+
+    # preview: raw albedo (scan UV) | clean albedo (model UV) | true wrinkle displacement
+    panels = [_preview_tile(preview["raw"]), _preview_tile(preview["clean"])]
+    wrinkle = preview.get("wrinkle")
+    if wrinkle is not None:
+        w = _preview_tile(wrinkle)
+        depth = max(float(np.abs(wrinkle).max()), 1e-6)
+        panels.append(np.clip(0.5 + 0.5 * w / depth, 0, 1) ** 2.2)  # grey 0.5 = no wrinkle
+    else:
+        panels.append(np.full_like(panels[0], 0.5**2.2))
+    write_preview_png(os.path.join(root, "preview.png"), np.concatenate(panels, axis=1))
+
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "identity": identity,
+        "identity_index": index,
+        "seed": seed,
+        "model": model.name,
+        "tiles": tiles,
+        "texture_size": size,
+        "mesh_format": mesh_format,
+        "scans": [NEUTRAL, *expressions],
+        "expressions": expressions,
+        "artefacts": all_stats,
+        "files": _file_list(root),
+    }
+    _json(os.path.join(root, "manifest.json"), manifest)
+    with contextlib.suppress(OSError):
+        os.chmod(root, 0o755)  # mkdtemp makes the folder private
+    return manifest

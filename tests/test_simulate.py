@@ -1,0 +1,348 @@
+"""Scan simulator: layout, readers, misalignment, wrinkle physics, artefacts, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from stages.atlas import rasterize_vertex_values
+from stages.errors import InputError
+from stages.imageio import read_image
+from stages.mesh import read_mesh
+from stages.simulate import (
+    DEFAULT_POSED_EXPRESSIONS,
+    check_sim_config,
+    identity_table,
+    load_truth,
+    read_manifest,
+    simulate_identity,
+    to_model_frame,
+    verify_manifest,
+)
+from stages.simulate.scan import subdivide
+
+SIZE = 256
+EXPRS = {k: DEFAULT_POSED_EXPRESSIONS[k] for k in ("surprise", "frown")}
+QUIET = {"progress": lambda *_: None}
+
+
+def _tree(root) -> dict[str, str]:
+    out = {}
+    for folder, _, files in os.walk(root):
+        for name in files:
+            p = os.path.join(folder, name)
+            with open(p, "rb") as fh:
+                out[os.path.relpath(p, root)] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo_lib(demo_model, tmp_path_factory):
+    out = tmp_path_factory.mktemp("scans")
+    manifest = simulate_identity(
+        demo_model, "id000", out, seed=7, identity_index=0, expressions=EXPRS,
+        texture_size=SIZE, **QUIET,
+    )  # fmt: skip
+    return out / "id000", manifest
+
+
+def expected_files(scans, tiles, expressions):
+    files = {"manifest.json", "preview.png", "truth/identity.json"}
+    for s in scans:
+        files |= {f"{s}/{n}" for n in ("scan.obj", "albedo.exr", "displacement.exr")}
+        files.add(f"{s}/landmarks.json")
+        files |= {
+            f"truth/{s}/{n}"
+            for n in (
+                "vertices.npy", "transform.json", "expression.json", "artefacts.json",
+                "artefacts_scan.png",
+            )
+        }  # fmt: skip
+        for t in tiles:
+            files |= {
+                f"truth/{s}/{n}.{t}.exr"
+                for n in ("albedo", "displacement", "raw_albedo", "raw_displacement")
+            }
+            files.add(f"truth/{s}/artefacts.{t}.png")
+    for t in tiles:
+        files |= {f"neutral/clean_albedo.{t}.exr", f"neutral/clean_displacement.{t}.exr"}
+    for e in expressions:
+        files.add(f"truth/{e}/tension.npy")
+        for t in tiles:
+            files |= {
+                f"truth/{e}/{n}.{t}.exr"
+                for n in ("wrinkle_displacement", "wrinkle_albedo", "compression")
+            }
+    return files
+
+
+# ---------------------------------------------------------------- layout and readers
+def test_layout_and_readers(demo_lib, demo_model):
+    root, manifest = demo_lib
+    assert read_manifest(root) == manifest
+    assert manifest["scans"] == ["neutral", "surprise", "frown"]
+    assert manifest["tiles"] == demo_model.skin_tiles == [1001]
+    files = {os.path.relpath(p, root) for p in map(str, root.rglob("*")) if os.path.isfile(p)}
+    assert files == expected_files(manifest["scans"], manifest["tiles"], EXPRS)
+    assert set(manifest["files"]) == files - {"manifest.json"}
+    assert verify_manifest(root) == []
+    assert not [p for p in os.listdir(root.parent) if p.startswith(".")]  # no partial left
+    for scan in manifest["scans"]:
+        mesh = read_mesh(root / scan / "scan.obj")
+        assert mesh.uvs is not None and mesh.n_faces > 0
+        assert read_image(root / scan / "albedo.exr", channels=3, size=SIZE).min() >= 0
+        read_image(root / scan / "displacement.exr", channels=1, size=SIZE)
+        lm = json.loads((root / scan / "landmarks.json").read_text())
+        assert lm["convention"] == "ibug68" and np.shape(lm["points"]) == (68, 3)
+    for t in manifest["tiles"]:
+        read_image(root / "neutral" / f"clean_albedo.{t}.exr", channels=3, size=SIZE)
+        read_image(root / "neutral" / f"clean_displacement.{t}.exr", channels=1, size=SIZE)
+    preview = read_image(root / "preview.png")
+    assert preview.shape[1] == 3 * preview.shape[0] and preview.std() > 0.01
+    ident = load_truth(root)
+    assert 20 <= ident["age"] <= 80 and len(ident["coefficients"]) == len(
+        demo_model.identity_names
+    )
+
+
+# ---------------------------------------------------------------- scans are raw
+def _dense_truth(model, vertices):
+    from stages.atlas import skin_triangles
+
+    vt, ut = skin_triangles(model)
+    v, t, _ = subdivide(vertices, vt, model.uvs[ut])
+    v, _, _ = subdivide(v, t, np.zeros((len(t), 3, 2)))
+    return cKDTree(v)
+
+
+@pytest.mark.parametrize("scan", ["neutral", "surprise"])
+def test_scans_are_raw_and_unaligned(demo_lib, demo_model, scan):
+    root, _ = demo_lib
+    mesh = read_mesh(root / scan / "scan.obj")
+    truth = load_truth(root, scan)
+    assert mesh.n_vertices != demo_model.n_vertices
+    assert len(mesh.uvs) != len(demo_model.uvs) or not np.allclose(mesh.uvs, demo_model.uvs)
+    tree = _dense_truth(demo_model, truth["vertices"])
+    before, _ = tree.query(mesh.vertices)
+    after, _ = tree.query(to_model_frame(mesh.vertices, truth["transform"]))
+    assert before.mean() > 5.0  # cm: not aligned
+    # within sensor noise + displacement (+ the sampling of the truth surface)
+    assert np.median(after) < 0.04 and np.percentile(after, 99) < 0.12
+    # partial coverage: the back of the head is missing
+    assert mesh.n_vertices < 4**1 * 0.9 * demo_model.n_vertices
+
+
+def test_scan_landmarks_near_truth(demo_lib, demo_model):
+    root, _ = demo_lib
+    truth = load_truth(root, "surprise")
+    pts = np.asarray(json.loads((root / "surprise" / "landmarks.json").read_text())["points"])
+    err = np.linalg.norm(
+        to_model_frame(pts, truth["transform"]) - truth["vertices"][demo_model.landmarks], axis=1
+    )
+    assert 0.05 < err.mean() < 0.25  # 0.5 .. 2.5 mm of noise
+
+
+# ---------------------------------------------------------------- wrinkle physics
+def _forehead(model, vertices, size):
+    lm = vertices[model.landmarks]
+    above = vertices[:, 1] > lm[17:27, 1].max() + 0.5
+    mask = (model.regions["hockey"] & above).astype(np.float32)
+    img, cov = rasterize_vertex_values(model, mask, size)[1001]
+    return (img[..., 0] > 0.99) & cov
+
+
+def furrow_alignment(wrinkle, compression, region, sigma):
+    """Mean |cos| between the structure-tensor main axis of ``wrinkle`` and the compression."""
+    gy, gx = np.gradient(wrinkle.astype(np.float64))
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), sigma)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), sigma)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), sigma)
+    ang = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+    e = np.stack([np.cos(ang), np.sin(ang)], -1)
+    return np.abs((e * compression[..., 1:3]).sum(-1))[region]
+
+
+def test_furrows_follow_compression(demo_lib, demo_model):
+    root, _ = demo_lib
+    truth = load_truth(root, "surprise")
+    wrinkle = read_image(truth["paths"]["wrinkle_displacement"][1001])[..., 0]
+    comp = read_image(truth["paths"]["compression"][1001])
+    forehead = _forehead(demo_model, truth["vertices"], SIZE)
+    compressed = comp[..., 0] > 0.04
+    region = forehead & compressed
+    assert region.sum() > 200
+    cos = furrow_alignment(wrinkle, comp, region, sigma=4.0)
+    assert cos.mean() > 0.8, cos.mean()
+    assert np.abs(comp[..., 2][region]).mean() > 0.8  # compression vertical: horizontal lines
+    skin = rasterize_vertex_values(demo_model, np.ones(demo_model.n_vertices), SIZE)[1001][1]
+    energy_in = np.mean(wrinkle[skin & compressed] ** 2)
+    energy_out = np.mean(wrinkle[skin & (comp[..., 0] < 0.01)] ** 2)
+    assert energy_in > 50 * energy_out
+    assert wrinkle[region].min() < -0.005  # tenths of a millimetre deep
+    # the truth tension file agrees with the rasterised compression
+    t = truth["tension"]
+    assert t.shape == (demo_model.n_vertices,) and t.max() > 0.04
+    # furrows darken the albedo where they are deep
+    walb = read_image(truth["paths"]["wrinkle_albedo"][1001]).mean(-1)
+    deep = wrinkle < -0.5 * (-wrinkle.min())
+    assert walb[deep].mean() < 0 and np.abs(walb[~compressed & skin]).mean() < 0.25 * np.abs(
+        walb[deep]
+    ).mean()
+
+
+def test_glabella_lines_in_frown(demo_lib, demo_model):
+    root, _ = demo_lib
+    truth = load_truth(root, "frown")
+    wrinkle = read_image(truth["paths"]["wrinkle_displacement"][1001])[..., 0]
+    comp = read_image(truth["paths"]["compression"][1001])
+    region = comp[..., 0] > 0.04
+    assert region.sum() > 50
+    cos = furrow_alignment(wrinkle, comp, region, sigma=4.0)
+    assert cos.mean() > 0.7
+
+
+# ---------------------------------------------------------------- artefacts
+@pytest.mark.parametrize("scan", ["neutral", "surprise"])
+def test_artefacts_only_inside_mask(demo_lib, demo_model, scan):
+    root, _ = demo_lib
+    p = load_truth(root, scan)["paths"]
+    for t in (1001,):
+        mask = read_image(p["artefacts"][t])[..., 0] > 0.5
+        for key in ("albedo", "displacement"):
+            raw = read_image(p[f"raw_{key}"][t])
+            true = read_image(p[key][t])
+            diff = np.any(raw != true, axis=-1)
+            assert not (diff & ~mask).any()
+            assert diff.sum() > 0.5 * mask.sum()
+        _, hockey_cov = rasterize_vertex_values(
+            demo_model, demo_model.regions["hockey"].astype(np.float32), SIZE
+        )[t]
+        hockey = rasterize_vertex_values(
+            demo_model, demo_model.regions["hockey"].astype(np.float32), SIZE
+        )[t][0][..., 0] > 0.5
+        inside = (mask & hockey).sum()
+        assert mask.sum() > 500
+        assert 0 < inside < 0.35 * mask.sum()  # mostly hairline/ears/neck, a few on the face
+    scan_mask = read_image(p["artefacts_scan"])
+    assert scan_mask.shape[:2] == (SIZE, SIZE) and scan_mask.max() == 1.0
+    if scan == "neutral":
+        for key in ("albedo", "displacement"):
+            clean = read_image(root / "neutral" / f"clean_{key}.1001.exr")
+            np.testing.assert_array_equal(clean, read_image(p[key][1001]))
+
+
+# ---------------------------------------------------------------- determinism
+def test_same_seed_same_files_other_seed_differs(demo_model, tmp_path):
+    kw = dict(identity_index=3, expressions={"blink": DEFAULT_POSED_EXPRESSIONS["blink"]},
+              texture_size=128, **QUIET)  # fmt: skip
+    simulate_identity(demo_model, "id003", tmp_path / "a", seed=11, **kw)
+    simulate_identity(demo_model, "id003", tmp_path / "b", seed=11, **kw)
+    simulate_identity(demo_model, "id003", tmp_path / "c", seed=12, **kw)
+    a, b, c = (_tree(tmp_path / x / "id003") for x in "abc")
+    assert a == b
+    assert set(a) == set(c)
+    differ = [k for k in a if a[k] != c[k]]
+    assert "neutral/scan.obj" in differ and "neutral/albedo.exr" in differ
+
+
+# ---------------------------------------------------------------- ICT
+@pytest.mark.ict
+def test_ict_model(ict_model, tmp_path):
+    manifest = simulate_identity(
+        ict_model, "id000", tmp_path, seed=3, identity_index=0,
+        expressions={"surprise": DEFAULT_POSED_EXPRESSIONS["surprise"]}, texture_size=SIZE,
+        **QUIET,
+    )  # fmt: skip
+    root = tmp_path / "id000"
+    assert manifest["tiles"] == [1001, 1002]
+    files = {os.path.relpath(p, root) for p in map(str, root.rglob("*")) if os.path.isfile(p)}
+    assert files == expected_files(manifest["scans"], [1001, 1002], ["surprise"])
+    truth = load_truth(root, "surprise")
+    mesh = read_mesh(root / "surprise" / "scan.obj")
+    assert mesh.n_vertices != ict_model.n_vertices
+    tree = _dense_truth(ict_model, truth["vertices"])
+    after, _ = tree.query(to_model_frame(mesh.vertices, truth["transform"]))
+    assert np.median(after) < 0.05
+    for t in (1001, 1002):
+        mask = read_image(truth["paths"]["artefacts"][t])[..., 0] > 0.5
+        raw = read_image(truth["paths"]["raw_albedo"][t])
+        true = read_image(truth["paths"]["albedo"][t])
+        assert not (np.any(raw != true, axis=-1) & ~mask).any()
+    wrinkle = read_image(truth["paths"]["wrinkle_displacement"][1001])[..., 0]
+    comp = read_image(truth["paths"]["compression"][1001])
+    forehead = _forehead(ict_model, truth["vertices"], SIZE) & (comp[..., 0] > 0.04)
+    assert forehead.sum() > 100
+    assert furrow_alignment(wrinkle, comp, forehead, sigma=4.0).mean() > 0.8
+    assert (root / "preview.png").exists()
+
+
+# ---------------------------------------------------------------- config
+def test_identity_table():
+    table = identity_table(6, 3, ["smile"])
+    assert table == identity_table(6, 3, ["smile"])
+    assert [n for n, _ in table] == [f"id{i:03d}" for i in range(6)]
+    assert [h for _, h in table] == [True] * 3 + [False] * 3
+    assert not any(h for _, h in identity_table(4, 2, []))
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"expressions": ["smile", "laugh"]}, ["laugh", "surprise"]),
+        ({"expressions": {"x": {"browUp": 1.0}}}, ["browUp", "browInnerUp_L"]),
+        ({"texture_size": 1000}, ["power of two", "1000"]),
+        ({"n_identities": 2, "n_with_expressions": 3}, ["n_with_expressions", "3", "2"]),
+        ({"expressions": {"neutral": {"jawOpen": 1}}}, ["neutral"]),
+    ],
+)
+def test_bad_config(demo_model, kwargs, words):
+    with pytest.raises(InputError) as err:
+        check_sim_config(demo_model, **kwargs)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_good_config_resolves(demo_model):
+    out = check_sim_config(demo_model, expressions=list(DEFAULT_POSED_EXPRESSIONS))
+    assert list(out) == list(DEFAULT_POSED_EXPRESSIONS)
+
+
+def test_simulate_rejects_bad_shape(demo_model, tmp_path):
+    with pytest.raises(InputError, match="unknown shape 'nope'"):
+        simulate_identity(demo_model, "id000", tmp_path, seed=0, identity_index=0,
+                          expressions={"x": {"nope": 1.0}}, texture_size=64, **QUIET)  # fmt: skip
+    assert os.listdir(tmp_path) == []
+
+
+# ---------------------------------------------------------------- atomicity
+def test_failure_midway_leaves_nothing(demo_model, tmp_path, monkeypatch):
+    import stages.simulate.run as run
+
+    kw = dict(seed=5, identity_index=1, expressions={}, texture_size=64, **QUIET)
+    simulate_identity(demo_model, "id001", tmp_path, **kw)
+    before = _tree(tmp_path / "id001")
+    calls = {"n": 0}
+    real = run.write_mesh
+
+    def failing(path, mesh):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("disk full (simulated)")
+        real(path, mesh)
+
+    monkeypatch.setattr(run, "write_mesh", failing)
+    exprs = {"blink": DEFAULT_POSED_EXPRESSIONS["blink"]}
+    with pytest.raises(OSError, match="simulated"):
+        simulate_identity(demo_model, "id002", tmp_path, **{**kw, "expressions": exprs})
+    assert not (tmp_path / "id002").exists()
+    calls["n"] = 0
+    with pytest.raises(OSError, match="simulated"):  # a rerun over a complete folder
+        simulate_identity(demo_model, "id001", tmp_path, **{**kw, "expressions": exprs})
+    assert _tree(tmp_path / "id001") == before
+    assert sorted(os.listdir(tmp_path)) == ["id001"]  # no partial folders left
