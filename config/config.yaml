@@ -15,3 +15,10 @@ tension:
 atlas:
   preview_size: 512
   preview_gain: 5.0
+
+scans:
+  source: demo            # simulate the scan library; or the folder of real scans
+  identities: 6
+  expression_identities: 3
+  expressions: [surprise, smile, frown, squint, blink]
+  texture_size: 512

@@ -16,3 +16,10 @@ tension:
 atlas:
   preview_size: 512
   preview_gain: 5.0
+
+scans:
+  source: demo
+  identities: 4
+  expression_identities: 2
+  expressions: [surprise, smile, squint]
+  texture_size: 512

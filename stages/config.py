@@ -54,6 +54,65 @@ def model_expression_names(config: dict) -> list:
     return wanted
 
 
+def posed_expressions(config: dict) -> dict:
+    """Resolved ``{posed name: {shape: weight}}`` of the simulated scans (validated)."""
+    from stages.simulate import DEFAULT_POSED_EXPRESSIONS, check_sim_config
+
+    scans = config["scans"]
+    posed = {**DEFAULT_POSED_EXPRESSIONS, **scans.get("posed", {})}
+    try:
+        return check_sim_config(
+            model_expression_names(config),
+            expressions=list(scans["expressions"]),
+            n_identities=scans["identities"],
+            n_with_expressions=scans["expression_identities"],
+            texture_size=scans["texture_size"],
+            posed=posed,
+            mesh_format=scans["mesh_format"],
+        )
+    except InputError as exc:
+        raise InputError(f"config scans: {exc}") from None
+
+
+def identity_table(config: dict) -> list:
+    """Rows ``{"identity", "index", "expressions"}`` of every identity, known at dry-run time.
+
+    For the simulator the table follows from the config; for a real scan library it is the
+    library's folders (an identity's expressions are its scan folders other than ``neutral``).
+    """
+    scans = config["scans"]
+    if scans["source"] == "demo":
+        from stages.simulate import identity_table as sim_table
+
+        posed = list(posed_expressions(config))
+        rows = sim_table(scans["identities"], scans["expression_identities"], posed)
+        return [
+            {"identity": name, "index": i, "expressions": posed if has else []}
+            for i, (name, has) in enumerate(rows)
+        ]
+    root = scans["source"]
+    if not os.path.isdir(root):
+        raise InputError("scan library folder does not exist (config scans.source)", root)
+    rows = []
+    for i, name in enumerate(sorted(os.listdir(root))):  # identities: a folder listing
+        folder = os.path.join(root, name)
+        if not os.path.isdir(folder) or name.startswith("."):
+            continue
+        if not os.path.isdir(os.path.join(folder, "neutral")):
+            raise InputError("identity folder has no neutral/ scan", folder)
+        expressions = sorted(
+            e
+            for e in os.listdir(folder)
+            if e not in ("neutral", "truth") and os.path.isdir(os.path.join(folder, e))
+        )
+        rows.append({"identity": name, "index": i, "expressions": expressions})
+    if not rows:
+        raise InputError("scan library holds no identity folders", root)
+    return rows
+
+
 def check_config(config: dict) -> None:
     """Checks the schema cannot make; raises :class:`InputError` with one clear message."""
     model_expression_names(config)
+    if config["scans"]["source"] == "demo":
+        posed_expressions(config)

@@ -6,7 +6,12 @@ from snakemake.utils import validate
 
 sys.path.insert(0, workflow.basedir)
 
-from stages.config import check_config, model_expression_names  # noqa: E402
+from stages.config import (  # noqa: E402
+    check_config,
+    identity_table,
+    model_expression_names,
+    posed_expressions,
+)
 
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
 check_config(config)
@@ -15,7 +20,8 @@ STAGES = os.path.join(workflow.basedir, "stages")
 
 
 wildcard_constraints:
-    expression=r"[A-Za-z0-9_]+",
+    expression=r"[A-Za-z0-9][A-Za-z0-9_\-]*",
+    identity=r"[A-Za-z0-9][A-Za-z0-9_\-]*",
 
 
 def stage_modules(*names):
@@ -46,5 +52,34 @@ def atlas_outputs():
     return expand("results/atlas/{expression}/preview.png", expression=ATLAS_EXPRESSIONS)
 
 
+# ----------------------------------------------------------------------------- identities
+IDENTITY_TABLE = identity_table(config)
+IDENTITIES = [row["identity"] for row in IDENTITY_TABLE]
+IDENTITY = {row["identity"]: row for row in IDENTITY_TABLE}
+SIMULATED = config["scans"]["source"] == "demo"
+POSED = posed_expressions(config) if SIMULATED else {}
+
+
+def identity_index(wildcards):
+    """Index of the identity in the identity table (seeds its random draws)."""
+    return IDENTITY[wildcards.identity]["index"]
+
+
+def identity_posed(wildcards):
+    """{posed expression: {shape: weight}} of a simulated identity ({} if neutral-only)."""
+    return {name: POSED[name] for name in IDENTITY[wildcards.identity]["expressions"]}
+
+
+def scan_outputs():
+    if not SIMULATED:
+        return []
+    return expand("results/scans/{identity}", identity=IDENTITIES)
+
+
 def all_outputs():
-    return ["results/model/face_model.npz", "results/atlas/stats.csv", *atlas_outputs()]
+    return [
+        "results/model/face_model.npz",
+        "results/atlas/stats.csv",
+        *atlas_outputs(),
+        *scan_outputs(),
+    ]

@@ -102,3 +102,71 @@ properties:
         description: >
           Display gain of the preview (weights times gain, clipped to 1). Expression tension is
           often a few percent, which would be nearly black at gain 1. Data files are unscaled.
+  scans:
+    type: object
+    description: >
+      The scan library. `source: demo` simulates one in results/scans/ (the real-scan layout
+      plus a truth/ folder per identity that the pipeline never reads); a path reads real scans
+      laid out as <path>/<identity>/<expression>/scan.{obj,ply} with albedo.* and
+      displacement.* beside it and <path>/<identity>/neutral/clean_albedo.*, clean_displacement.*.
+    additionalProperties: false
+    default: {}
+    properties:
+      source:
+        type: string
+        default: demo
+        description: "'demo' for the simulator, or the folder of a real scan library."
+      identities:
+        type: integer
+        minimum: 1
+        maximum: 100000
+        default: 6
+        description: Number of simulated identities (the paper had 208).
+      expression_identities:
+        type: integer
+        minimum: 0
+        default: 3
+        description: >
+          How many of them have posed-expression scans (the first ones; the paper had 52).
+          The others get wrinkles by grafting. At most `identities`.
+      expressions:
+        type: array
+        items: {type: string}
+        default: [surprise, smile, frown, squint, blink]
+        description: >
+          Posed expressions of the expression identities: names from the simulator's defaults
+          (surprise, smile, frown, squint, blink, wink_L, wink_R, disgust, pucker, mouth_open)
+          or from `posed`.
+      posed:
+        type: object
+        default: {}
+        additionalProperties:
+          type: object
+          additionalProperties: {type: number}
+        description: >
+          Extra or overriding posed expressions as blends of model shapes, e.g.
+          {raise_L: {browInnerUp_L: 1.0, browOuterUp_L: 0.8}}. Shape names are checked
+          against the model.
+      texture_size:
+        type: integer
+        minimum: 64
+        maximum: 8192
+        default: 512
+        description: >
+          Texels per UDIM tile edge of every simulated texture (a power of two; 4096 for
+          production-like data).
+      mesh_format:
+        type: string
+        enum: [obj, ply]
+        default: obj
+        description: File format of the simulated raw scan meshes.
+      landmarks:
+        type: boolean
+        default: true
+        description: Write a noisy landmarks.json (68 iBUG points) beside each simulated scan.
+      subdivisions:
+        type: integer
+        minimum: 0
+        maximum: 3
+        default: 1
+        description: 1-to-4 triangle splits of the skin surface that make the scan topology denser.

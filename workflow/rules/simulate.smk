@@ -1,0 +1,26 @@
+rule simulate_scans:
+    input:
+        model="results/model/face_model.npz",
+        code=stage_modules("mesh", "facemodel", "simulate", "tension", "uvraster", "imageio", "atlas"),
+    output:
+        directory("results/scans/{identity}"),
+    log:
+        "logs/simulate_scans/{identity}.log",
+    benchmark:
+        "benchmarks/simulate_scans/{identity}.tsv"
+    params:
+        seed=config["seed"],
+        index=identity_index,
+        expressions=identity_posed,
+        texture_size=config["scans"]["texture_size"],
+        mesh_format=config["scans"]["mesh_format"],
+        landmarks=config["scans"]["landmarks"],
+        subdivisions=config["scans"]["subdivisions"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    script:
+        "../scripts/simulate_scans.py"
