@@ -37,6 +37,16 @@ def available_expressions(config: dict) -> list:
         raise InputError(f"cannot read the expression list ({exc})", path) from exc
 
 
+#: UDIM skin tiles of each model source, known without building the model (checked by tests
+#: against the built models' ``skin_tiles``): the DAG names per-tile files at dry-run time.
+SKIN_TILES = {"demo": [1001], "ict": [1001, 1002]}
+
+
+def skin_tiles(config: dict) -> list:
+    """UDIM tiles that carry skin textures for the configured model."""
+    return list(SKIN_TILES[config["model"]["source"]])
+
+
 def model_expression_names(config: dict) -> list:
     """The expression shapes the face model is built with: ``model.expressions`` or all."""
     available = available_expressions(config)

@@ -124,3 +124,10 @@ def load_copy(model, tmp_path):
     path = tmp_path / "copy.npz"
     model.save(path)
     return load(path)
+
+
+def test_skin_tiles_known_at_dry_run_match_the_models(demo_model, ict_model):
+    from stages.config import SKIN_TILES
+
+    assert demo_model.skin_tiles == SKIN_TILES["demo"]
+    assert ict_model.skin_tiles == SKIN_TILES["ict"]

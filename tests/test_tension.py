@@ -224,3 +224,19 @@ def test_addon_semantics_differ_as_documented():
     # strength after propagation: same support, scaled values
     c_addon, _ = weights_addon(t, e, TensionParams(strength=1.5, compression_iterations=1))
     np.testing.assert_allclose(c_addon[1:8], 0.75)
+
+
+def test_tension_weights_equals_the_two_steps():
+    from stages.tension import tension_weights
+
+    rng = np.random.default_rng(3)
+    v, f = cylinder()
+    e = edges(f)
+    frames = (v + rng.normal(scale=0.05, size=(7,) + v.shape)).astype(np.float32)
+    params = TensionParams(1.5, -0.05, 1, 2)
+    t, c, x = tension_weights(v, frames, e, params)
+    np.testing.assert_allclose(t, tension(v, frames, e), atol=1e-6)
+    c2, x2 = weights(tension(v, frames, e), e, params)
+    np.testing.assert_allclose(c, c2, atol=1e-6)
+    np.testing.assert_allclose(x, x2, atol=1e-6)
+    assert t.dtype == np.float32 and c.shape == (7, len(v))
