@@ -136,7 +136,11 @@ def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
 
 
 def _as_hwc(array) -> np.ndarray:
-    """Validate an image array and return it as ``(H, W, C)`` float64, C in 1..4."""
+    """Validate an image array and return it as ``(H, W, C)``, C in 1..4.
+
+    Booleans become uint8 0/1 scaled later; float32 stays float32 (no float64 round trip,
+    which costs seconds per 4096 px image); other numbers become float64.
+    """
     a = np.asarray(array)
     if a.ndim == 2:
         a = a[:, :, None]
@@ -149,7 +153,10 @@ def _as_hwc(array) -> np.ndarray:
         raise ValueError(f"image array must have 1 to 4 channels, got shape {a.shape}")
     if not (a.dtype == np.bool_ or np.issubdtype(a.dtype, np.number)) or np.iscomplexobj(a):
         raise ValueError(f"image array must be real numbers, got dtype {a.dtype}")
-    a = a.astype(np.float64)
+    if a.dtype == np.bool_:
+        return a.astype(np.float32)
+    if a.dtype != np.float32:
+        a = a.astype(np.float64)
     if not np.isfinite(a).all():
         raise ValueError("image array holds NaN or infinite values")
     return a
@@ -157,7 +164,8 @@ def _as_hwc(array) -> np.ndarray:
 
 def _quantise(a: np.ndarray, dtype) -> np.ndarray:
     top = np.iinfo(dtype).max
-    return np.round(np.clip(a, 0.0, 1.0) * top).astype(dtype)
+    scaled = np.minimum(np.maximum(a, 0.0), 1.0) * top
+    return np.rint(scaled, out=scaled).astype(dtype)
 
 
 def _pick(value, allowed, what: str, ext: str):
@@ -168,6 +176,10 @@ def _pick(value, allowed, what: str, ext: str):
         choices = ", ".join(repr(k) for k in allowed)
         raise ValueError(f"{what} {value!r} is not supported for {ext} files (use {choices})")
     return key
+
+
+#: Time stamp written into every image header (byte-reproducible outputs).
+FIXED_DATETIME = "1970:01:01 00:00:00"
 
 
 def write_image(path, array, dtype: str | None = None, compression: str | None = None) -> None:
@@ -233,6 +245,9 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
     spec.channelnames = names
     spec.alpha_channel = 3 if c == 4 else -1
     spec.attribute("oiio:UnassociatedAlpha", 1)
+    # a fixed time stamp: OpenImageIO would otherwise write the wall-clock time into EXR and
+    # TIFF headers, so identical runs would give files with different checksums
+    spec.attribute("DateTime", FIXED_DATETIME)
     if comp is not None:
         spec.attribute("compression", comp)
 

@@ -316,3 +316,24 @@ def test_preview_png_is_srgb_encoded(tmp_path):
     np.testing.assert_allclose(b[0, :, 3], 128 / 255, atol=0.5 / 255)  # alpha stays linear
     with pytest.raises(ValueError, match="png"):
         write_preview_png(tmp_path / "p.exr", rgba)
+
+
+def test_writes_are_byte_reproducible(tmp_path):
+    """Same pixels give the same bytes (no wall-clock time stamp in the header)."""
+    import hashlib
+    import time
+
+    rng = np.random.default_rng(0)
+    img = rng.uniform(size=(32, 32, 3)).astype(np.float32)
+    digests = []
+    for i in range(2):
+        for ext in ("exr", "tif", "png"):
+            write_image(tmp_path / f"{i}.{ext}", img)
+        digests.append(
+            [
+                hashlib.sha256((tmp_path / f"{i}.{e}").read_bytes()).hexdigest()
+                for e in ("exr", "tif", "png")
+            ]
+        )
+        time.sleep(1.1)
+    assert digests[0] == digests[1]

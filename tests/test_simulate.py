@@ -106,9 +106,7 @@ def test_layout_and_readers(demo_lib, demo_model):
     preview = read_image(root / "preview.png")
     assert preview.shape[1] == 3 * preview.shape[0] and preview.std() > 0.01
     ident = load_truth(root)
-    assert 20 <= ident["age"] <= 80 and len(ident["coefficients"]) == len(
-        demo_model.identity_names
-    )
+    assert 20 <= ident["age"] <= 80 and len(ident["coefficients"]) == len(demo_model.identity_names)
 
 
 # ---------------------------------------------------------------- scans are raw
@@ -191,9 +189,10 @@ def test_furrows_follow_compression(demo_lib, demo_model):
     # furrows darken the albedo where they are deep
     walb = read_image(truth["paths"]["wrinkle_albedo"][1001]).mean(-1)
     deep = wrinkle < -0.5 * (-wrinkle.min())
-    assert walb[deep].mean() < 0 and np.abs(walb[~compressed & skin]).mean() < 0.25 * np.abs(
-        walb[deep]
-    ).mean()
+    assert (
+        walb[deep].mean() < 0
+        and np.abs(walb[~compressed & skin]).mean() < 0.25 * np.abs(walb[deep]).mean()
+    )
 
 
 def test_glabella_lines_in_frown(demo_lib, demo_model):
@@ -205,6 +204,19 @@ def test_glabella_lines_in_frown(demo_lib, demo_model):
     assert region.sum() > 50
     cos = furrow_alignment(wrinkle, comp, region, sigma=4.0)
     assert cos.mean() > 0.7
+    # between the inner brow ends the skin is pushed together sideways: vertical lines
+    v = truth["vertices"]
+    lm = v[demo_model.landmarks]
+    glabella = (
+        (np.abs(v[:, 0] - 0.5 * (lm[21, 0] + lm[22, 0])) < 0.4 * abs(lm[22, 0] - lm[21, 0]))
+        & (v[:, 1] > lm[27, 1])
+        & (v[:, 1] < lm[21, 1] + 1.5)
+        & demo_model.regions["hockey"]
+    )
+    img, cov = rasterize_vertex_values(demo_model, glabella.astype(np.float32), SIZE)[1001]
+    gl = (img[..., 0] > 0.99) & cov & region
+    assert gl.sum() > 10
+    assert np.abs(comp[..., 1][gl]).mean() > 0.7, np.abs(comp[..., 1][gl]).mean()
 
 
 # ---------------------------------------------------------------- artefacts
@@ -223,9 +235,12 @@ def test_artefacts_only_inside_mask(demo_lib, demo_model, scan):
         _, hockey_cov = rasterize_vertex_values(
             demo_model, demo_model.regions["hockey"].astype(np.float32), SIZE
         )[t]
-        hockey = rasterize_vertex_values(
-            demo_model, demo_model.regions["hockey"].astype(np.float32), SIZE
-        )[t][0][..., 0] > 0.5
+        hockey = (
+            rasterize_vertex_values(
+                demo_model, demo_model.regions["hockey"].astype(np.float32), SIZE
+            )[t][0][..., 0]
+            > 0.5
+        )
         inside = (mask & hockey).sum()
         assert mask.sum() > 500
         assert 0 < inside < 0.35 * mask.sum()  # mostly hairline/ears/neck, a few on the face
@@ -279,6 +294,7 @@ def test_ict_model(ict_model, tmp_path):
     forehead = _forehead(ict_model, truth["vertices"], SIZE) & (comp[..., 0] > 0.04)
     assert forehead.sum() > 100
     assert furrow_alignment(wrinkle, comp, forehead, sigma=4.0).mean() > 0.8
+    assert np.abs(comp[..., 2][forehead]).mean() > 0.8  # raised brows: horizontal lines
     assert (root / "preview.png").exists()
 
 

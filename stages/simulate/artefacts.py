@@ -4,6 +4,11 @@ Hair strands at the hairline, temples, ears and scalp (thin dark curves, raised)
 neck (some identities), isolated speckle texels everywhere (fewer on the face) and a few
 specular blobs on the face (bright albedo). The raw textures equal the true ones outside the
 mask, bit for bit.
+
+Artefacts are identity-specific, as the paper's cleanup assumes (the fine mask learned from an
+identity's neutral scan cleans its expression scans): every scan of an identity carries the
+same artefacts at the same model-UV texels, except a few hair strands that move between scans,
+and those only outside the coarse (hockey + neck) region that the wrinkle maps use.
 """
 
 from __future__ import annotations
@@ -11,9 +16,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .skin import ZONES, Identity
+from .skin import MASK_ZONES, Identity
 
-_Z = {name: i for i, name in enumerate(ZONES)}
+_Z = {name: i for i, name in enumerate(MASK_ZONES)}
 
 
 def _strands(g, zone: np.ndarray, count: int, length: float, width: int) -> np.ndarray:
@@ -44,7 +49,7 @@ def _strands(g, zone: np.ndarray, count: int, length: float, width: int) -> np.n
 def artefact_layers(
     g: np.random.Generator,
     identity: Identity,
-    zones: np.ndarray,
+    masks: np.ndarray,
     covered: np.ndarray,
     albedo: np.ndarray,
     displacement: np.ndarray,
@@ -55,16 +60,17 @@ def artefact_layers(
     Parameters
     ----------
     g : Generator
-        Per-scan draws (speckle, specular blobs, strand jitter).
+        Per-scan draws (only the few strands that move between scans).
     identity : Identity
-    zones : (S, S, 7) float32
-        Rasterised :data:`stages.simulate.skin.ZONES`.
+    masks : (S, S, 3) bool
+        Rasterised :data:`stages.simulate.skin.MASK_ZONES`.
     covered : (S, S) bool
     albedo : (S, S, 3) float32
     displacement : (S, S) float32
         True textures.
     hair : Generator
-        Per-identity draws (the person's hair is the same in every scan).
+        Per-identity draws: the same in every scan of the identity (hair, stubble, speckle,
+        specular blobs and the artefact values).
 
     Returns
     -------
@@ -77,28 +83,35 @@ def artefact_layers(
     S = covered.shape[0]
     k = S / 1024.0
     width = max(1, int(round(k)))
-    hair_zone = (zones[..., _Z["hair"]] > 0.5) & covered
-    neck = (zones[..., _Z["neck"]] > 0.5) & covered
-    hockey = (zones[..., _Z["hockey"]] > 0.5) & covered
+    hair_zone = masks[..., _Z["hair"]] & covered
+    neck = masks[..., _Z["neck"]] & covered
+    hockey = masks[..., _Z["hockey"]] & covered
     area = max(int(covered.sum()), 1)
 
     # hair strands: the identity's own strands plus a few that moved in this scan
     n_hair = int(identity.hair_density * 700 * hair_zone.sum() / float(S * S))
     strands = _strands(hair, hair_zone, n_hair, 60 * k, width)
-    strands |= _strands(g, hair_zone, max(n_hair // 10, 1), 60 * k, width)
-    strands &= covered & ~hockey
+    moved = _strands(g, hair_zone, max(n_hair // 10, 1), 60 * k, width) & ~neck
+    strands = (strands | moved) & covered & ~hockey
+    scan_g, g = g, hair  # every draw below is the identity's own
     stubble = np.zeros_like(covered)
     if identity.stubble:
-        dots = (g.uniform(size=(S, S)) < 0.03).astype(np.uint8)
-        dots = cv2.dilate(dots, np.ones((width, width), np.uint8)) > 0
+        cand = np.flatnonzero((neck & ~hockey).reshape(-1))
+        dots = np.zeros(S * S, np.uint8)
+        dots[cand[g.random(cand.size, dtype=np.float32) < 0.03]] = 1
+        dots = cv2.dilate(dots.reshape(S, S), np.ones((width, width), np.uint8)) > 0
         stubble = dots & neck & ~hockey
-    inside = 0.25  # relative speckle density inside the hockey mask
-    p_speckle = 3e-4 * np.where(hockey, inside, 1.0)
-    speckle = (g.uniform(size=(S, S)) < p_speckle) & covered
+    # speckle: isolated texels, 4x sparser inside the hockey mask
+    cand = np.flatnonzero(covered.reshape(-1))
+    picks = cand[g.random(cand.size, dtype=np.float32) < 3e-4]
+    picks = picks[~hockey.reshape(-1)[picks] | (g.random(picks.size) < 0.25)]
+    speckle = np.zeros(S * S, bool)
+    speckle[picks] = True
+    speckle = speckle.reshape(S, S)
     # specular blobs on the face
     blobs = np.zeros((S, S), np.float32)
     face_texels = np.flatnonzero(hockey.reshape(-1))
-    if face_texels.size:
+    if face_texels.size > 0.05 * area:  # tiles that hold the face, not a seam sliver
         n_blobs = int(g.integers(2, 6))
         yy, xx = np.divmod(g.choice(face_texels, n_blobs), S)
         for y, x, r in zip(yy, xx, g.uniform(3, 9, n_blobs) * k, strict=True):  # a few blobs
@@ -112,7 +125,9 @@ def artefact_layers(
     raw_a = albedo.copy()
     raw_d = displacement.copy()
     hair_rgb = identity.hair_colour.astype(np.float32)
-    raw_a[strands] = hair_rgb * g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(np.float32)
+    # strand colours per scan: their count varies (moved strands), so they must not shift the
+    # identity stream that draws the speckle values below
+    raw_a[strands] = hair_rgb * scan_g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(np.float32)
     raw_d[strands] += 0.02
     raw_a[stubble] *= 0.35
     raw_d[stubble] += 0.004

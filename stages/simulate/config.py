@@ -191,5 +191,7 @@ def check_sim_config(
             except (TypeError, ValueError):
                 weights[shape] = float("nan")
             if not np.isfinite(weights[shape]):
-                raise InputError(f"posed expression {name!r}: weight of {shape!r} is not a finite number")
+                raise InputError(
+                    f"posed expression {name!r}: weight of {shape!r} is not a finite number"
+                )
     return resolved

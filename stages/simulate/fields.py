@@ -25,19 +25,20 @@ class TileAtlas:
     ----------
     tile : int
     size : int
-    tri : (S*S,) int32
-        Covering skin triangle (row of ``vtris``), -1 outside.
-    bary : (S*S, 3) float32
-    vtris : (M, 3) int64
-        Vertex triangles of the skin (shared by all tiles).
+    texels : (N,) int32
+        Flat indices of the covered texels.
+    corners : (N, 3) int32
+        Model vertices of the covering skin triangle of every covered texel.
+    bary : (N, 3) float32
+        Barycentric coordinates of the texel centres.
     covered : (S, S) bool
     """
 
     tile: int
     size: int
-    tri: np.ndarray
+    texels: np.ndarray
+    corners: np.ndarray
     bary: np.ndarray
-    vtris: np.ndarray
     covered: np.ndarray
 
     def interpolate(self, values: np.ndarray, pad: int | None = None) -> np.ndarray:
@@ -47,26 +48,27 @@ class TileAtlas:
         ----------
         values : (V,) or (V, C) float
         pad : int, optional
-            Rings of island padding (default ``size // 64``).
+            Rings of island padding (default ``size // 64``; 0 for none).
 
         Returns
         -------
-        (S, S, C) float32, padded around the islands, zero further out.
+        (S, S, C) float32, zero outside the islands and their padding.
         """
         vals = np.asarray(values, dtype=np.float32)
         if vals.ndim == 1:
             vals = vals[:, None]
-        S = self.size
-        out = np.zeros((S * S, vals.shape[1]), dtype=np.float32)
-        idx_all = np.flatnonzero(self.tri >= 0)
-        for s in range(0, len(idx_all), _CHUNK):  # chunks bound temporaries at 4096 px
-            idx = idx_all[s : s + _CHUNK]
-            corners = self.vtris[self.tri[idx]]  # (n, 3)
-            b = self.bary[idx]
-            out[idx] = np.einsum("nk,nkc->nc", b, vals[corners])
-        out = out.reshape(S, S, -1)
+        S, C = self.size, vals.shape[1]
+        out = np.zeros((S * S, C), dtype=np.float32)
+        for s in range(0, len(self.texels), _CHUNK):  # chunks bound temporaries at 4096 px
+            b = self.bary[s : s + _CHUNK]
+            cs = self.corners[s : s + _CHUNK]
+            acc = vals[cs[:, 0]] * b[:, 0:1]
+            acc += vals[cs[:, 1]] * b[:, 1:2]
+            acc += vals[cs[:, 2]] * b[:, 2:3]
+            out[self.texels[s : s + _CHUNK]] = acc
+        out = out.reshape(S, S, C)
         pad = max(2, S // 64) if pad is None else pad
-        return pad_islands(out, self.covered, iterations=pad)
+        return pad_islands(out, self.covered, iterations=pad) if pad else out
 
 
 def tile_atlases(model, size: int) -> dict[int, TileAtlas]:
@@ -75,14 +77,17 @@ def tile_atlases(model, size: int) -> dict[int, TileAtlas]:
     out = {}
     for tile in model.skin_tiles:  # a handful of tiles
         tri, bary = barycentric_lookup(model.uvs, uvtris, size, tile)
+        texels = np.flatnonzero(tri.reshape(-1) >= 0).astype(np.int32)
+        tri_c = tri.reshape(-1)[texels]
         out[tile] = TileAtlas(
             tile=tile,
             size=size,
-            tri=tri.reshape(-1),
-            bary=bary.reshape(-1, 3),
-            vtris=vtris,
+            texels=texels,
+            corners=vtris[tri_c].astype(np.int32),
+            bary=bary.reshape(-1, 3)[texels],
             covered=tri >= 0,
         )
+        del tri, bary, tri_c
     return out
 
 

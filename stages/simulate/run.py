@@ -16,13 +16,12 @@ import tempfile
 import cv2
 import numpy as np
 
-from stages.imageio import write_preview_png
+from stages.imageio import write_image, write_preview_png
 from stages.io import write_text
 from stages.mesh import Mesh, write_mesh
 from stages.uvraster import barycentric_lookup, pad_islands
 
 from .artefacts import artefact_layers
-from .exr import write_image
 from .config import NEUTRAL, check_sim_config, rng
 from .fields import sample_bilinear, smooth_noise, tile_atlases, uv_tile, uv_to_pixel
 from .scan import apply_pose, build_geometry, random_pose, vertex_normals
@@ -220,11 +219,12 @@ def _simulate_into(
         vdisp = np.zeros(len(geo.vertices), np.float32)
         tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, size, 1001)
         tri_s, bary_s = tri_s.reshape(-1), bary_s.reshape(-1, 3)
-        covered_s = np.flatnonzero(tri_s >= 0)
+        covered_s = np.flatnonzero(tri_s >= 0).astype(np.int32)
         texel_muv = np.einsum(
             "nk,nkc->nc", bary_s[covered_s], geo.corner_model_uv[tri_s[covered_s]]
-        )
-        texel_tile = ttile[tri_s[covered_s]]
+        )  # float64: model UVs need more than float32 at 4096 px texels of far tiles
+        texel_tile = ttile[tri_s[covered_s]].astype(np.int16)
+        del bary_s
         scan_alb = np.zeros((size * size, 3), np.float32)
         scan_disp = np.zeros((size * size, 1), np.float32)
         scan_mask = np.zeros((size * size, 1), np.float32)
@@ -245,7 +245,7 @@ def _simulate_into(
             raw_a, raw_d, mask, st = artefact_layers(
                 rng(seed, index, P_SCAN, si, tile),
                 person,
-                base.zones,
+                base.masks,
                 atlas.covered,
                 albedo,
                 disp,
@@ -256,7 +256,7 @@ def _simulate_into(
             write_image(os.path.join(tdir, f"displacement.{tile}.exr"), disp)
             write_image(os.path.join(tdir, f"raw_albedo.{tile}.exr"), raw_a)
             write_image(os.path.join(tdir, f"raw_displacement.{tile}.exr"), raw_d)
-            write_image(os.path.join(tdir, f"artefacts.{tile}.png"), mask.astype(np.float32))
+            write_image(os.path.join(tdir, f"artefacts.{tile}.png"), mask)
             if wr is None:
                 neutral_textures[tile] = (albedo, disp)
                 write_image(os.path.join(sdir, f"clean_albedo.{tile}.exr"), albedo)
@@ -290,7 +290,10 @@ def _simulate_into(
         pts = geo.vertices + normals * vdisp[:, None].astype(np.float64)
         pts += g.normal(0.0, SENSOR_NOISE_CM, pts.shape)
         pose = random_pose(g)
-        _json(os.path.join(tdir, "transform.json"), {**pose, "convention": "scan = scale * R @ model + t"})
+        _json(
+            os.path.join(tdir, "transform.json"),
+            {**pose, "convention": "scan = scale * R @ model + t"},
+        )
         mesh = Mesh(vertices=apply_pose(pts, pose), faces=geo.tris, uvs=geo.uvs)
         write_mesh(os.path.join(sdir, f"scan.{mesh_format}"), mesh)
         if write_landmarks:
@@ -305,10 +308,7 @@ def _simulate_into(
         disp_img = pad_islands(scan_disp.reshape(size, size, 1), cov, iterations=pad)
         write_image(os.path.join(sdir, "albedo.exr"), alb_img)
         write_image(os.path.join(sdir, "displacement.exr"), disp_img)
-        write_image(
-            os.path.join(tdir, "artefacts_scan.png"),
-            (scan_mask.reshape(size, size) > 0.5).astype(np.float32),
-        )
+        write_image(os.path.join(tdir, "artefacts_scan.png"), scan_mask.reshape(size, size) > 0.5)
         if si == 0:
             preview["raw"] = alb_img
         total = sum(s["total"] for s in stats.values())
@@ -316,7 +316,7 @@ def _simulate_into(
             f"{identity}/{name}: scan {len(geo.vertices)} vertices {len(geo.tris)} triangles, "
             f"scale {pose['scale']:.3g}, artefact texels {total}"
         )
-        del scan_alb, scan_disp, scan_mask, tri_s, bary_s, texel_muv
+        del scan_alb, scan_disp, scan_mask, tri_s, texel_muv
 
     # preview: raw albedo (scan UV) | clean albedo (model UV) | true wrinkle displacement
     panels = [_preview_tile(preview["raw"]), _preview_tile(preview["clean"])]

@@ -17,7 +17,7 @@ from .config import rng
 from .fields import TileAtlas, blur, smooth_noise, smoothstep, uv_tile
 
 # purpose codes for :func:`stages.simulate.config.rng`
-P_IDENTITY, P_SKIN, P_PHASE, P_HAIR, P_SCAN = 1, 2, 3, 4, 5
+P_IDENTITY, P_SKIN, P_PHASE, P_HAIR, P_SCAN, P_ARTEFACT = 1, 2, 3, 4, 5, 6
 
 _LIGHT = np.array([0.62, 0.46, 0.38])  # linear albedo of very light skin
 _DARK = np.array([0.055, 0.033, 0.024])  # very dark skin
@@ -121,6 +121,9 @@ def region_values(model, vertices: np.ndarray) -> np.ndarray:
 
 
 ZONES = ("lips", "brows", "hockey", "neck", "eyes", "hair", "face")
+_ZI = {name: i for i, name in enumerate(ZONES)}
+#: Zones kept as boolean texel masks for artefact placement.
+MASK_ZONES = ("hockey", "neck", "hair")
 
 
 @dataclass
@@ -136,10 +139,8 @@ class TileBase:
         Pore displacement (<= 0), attenuated where the skin stretches.
     pore_albedo : (S, S) float32
         Multiplicative albedo darkening of pores (<= 1), attenuated likewise.
-    phase : (S, S) float32
-        Identity-specific furrow phase field (radians).
-    zones : (S, S, 7) float32
-        Rasterised :data:`ZONES`.
+    masks : (S, S, 3) bool
+        Rasterised :data:`MASK_ZONES` (weight > 0.5).
     cm_per_texel : float
         Median surface length of one texel in this tile.
     """
@@ -148,8 +149,7 @@ class TileBase:
     displacement: np.ndarray
     pores: np.ndarray
     pore_albedo: np.ndarray
-    phase: np.ndarray
-    zones: np.ndarray
+    masks: np.ndarray
     cm_per_texel: float
 
     def neutral(self) -> tuple[np.ndarray, np.ndarray]:
@@ -181,50 +181,58 @@ def tile_base(
     S = atlas.size
     k = S / 1024.0  # texel scale relative to 1024 px
     g = rng(seed, index, P_SKIN, atlas.tile)
-    zones = atlas.interpolate(region_values(model, neutral_vertices))
-    zones = blur(zones, 1.5 * k)
-    lips, brows, hockey = zones[..., 0], zones[..., 1], zones[..., 2]
-    face = zones[..., 6]
+    values = region_values(model, neutral_vertices)
+    zone = {}
+    for z in ("lips", "brows", "hockey", "face", "neck", "hair"):  # one channel at a time
+        zone[z] = blur(atlas.interpolate(values[:, _ZI[z]]), 1.5 * k)[..., 0]
+    masks = np.stack(
+        [zone.pop(z) > 0.5 if z != "hockey" else zone[z] > 0.5 for z in MASK_ZONES], -1
+    )
+    lips, brows, hockey, face = zone["lips"], zone["brows"], zone["hockey"], zone["face"]
 
     # ---- albedo: tone, blotchy low-frequency colour, redness, lips, brows, freckles
     tone = identity.tone.astype(np.float32)
     blotch = smooth_noise(g, S, 90 * k, 3)
     albedo = tone * (1.0 + 0.06 * blotch + 0.03 * smooth_noise(g, S, 12 * k, 1))
+    del blotch
     redness = np.clip(smooth_noise(g, S, 140 * k)[..., 0], 0, None) * identity.haemoglobin
     albedo *= 1.0 + (0.10 * redness * face)[..., None] * np.array([1.0, -0.35, -0.3], np.float32)
     lip_colour = tone * np.array([1.05, 0.55, 0.58], np.float32) * 0.85
     albedo += lips[..., None] * (lip_colour - albedo)
-    streaks = g.standard_normal((S, S)).astype(np.float32)
-    streaks = blur(streaks, 0.6 * k)
-    streaks = cv2.GaussianBlur(streaks, (0, 0), sigmaX=3.0 * k, sigmaY=0.5 * k)
-    streaks = streaks / (streaks.std() + 1e-8)
+    # brow hair: streaky noise made at <= 1024 px and resized (the same look at every size)
+    s0 = min(S, 1024)
+    k0 = s0 / 1024.0
+    streaks = g.standard_normal((s0, s0), dtype=np.float32)
+    streaks = cv2.GaussianBlur(blur(streaks, 0.6 * k0), (0, 0), sigmaX=3.0 * k0, sigmaY=0.5 * k0)
+    streaks = cv2.resize(streaks / (streaks.std() + 1e-8), (S, S), interpolation=cv2.INTER_LINEAR)
     brow_amount = brows * np.clip(0.75 + 0.35 * streaks, 0, 1)
+    del streaks
     hair = identity.hair_colour.astype(np.float32)
     albedo += brow_amount[..., None] * (hair - albedo)
     if identity.freckles > 0:
-        dots = (g.uniform(size=(S, S)) < identity.freckles * 2.5e-3 / k**2).astype(np.float32)
-        dots = blur(dots, 1.2 * k) * (2 * np.pi * (1.2 * k) ** 2)
-        freckle = np.clip(dots, 0, 1) * face * (1 - lips) * g.uniform(0.25, 0.45)
-        albedo *= (1 - freckle[..., None] * np.array([0.6, 0.8, 0.9], np.float32)).astype(
+        dots = (g.random((S, S), dtype=np.float32) < identity.freckles * 2.5e-3 / k**2).astype(
             np.float32
         )
+        dots = blur(dots, 1.2 * k) * np.float32(2 * np.pi * (1.2 * k) ** 2)
+        freckle = np.clip(dots, 0, 1) * face * (1 - lips) * np.float32(g.uniform(0.25, 0.45))
+        del dots
+        albedo *= 1 - freckle[..., None] * np.array([0.6, 0.8, 0.9], np.float32)
+        del freckle
 
     # ---- displacement: low-frequency relief, fine grain, pores
     disp = 0.006 * smooth_noise(g, S, 60 * k)[..., 0] + 0.0015 * smooth_noise(g, S, 4 * k)[..., 0]
     disp += 0.004 * brow_amount  # brow hair stands up a little
-    pore_seed = (g.uniform(size=(S, S)) < 0.02 / k**2).astype(np.float32)
-    pore_shape = blur(pore_seed, 0.7 * k) * (2 * np.pi * (0.7 * k) ** 2)
+    pore_seed = (g.random((S, S), dtype=np.float32) < 0.02 / k**2).astype(np.float32)
+    pore_shape = blur(pore_seed, 0.7 * k) * np.float32(2 * np.pi * (0.7 * k) ** 2)
+    del pore_seed
     density = 0.6 + 0.4 * smoothstep(hockey, 0.2, 0.8)  # more pores on the face (nose, cheeks)
     pores = (-0.004 * np.clip(pore_shape, 0, 1.5) * density).astype(np.float32)
-    pore_albedo = (1.0 + 0.6 * pores / 0.004 * 0.12).astype(np.float32)  # up to 12 % darker
-
-    phase = (2 * np.pi * smooth_noise(rng(seed, index, P_PHASE, atlas.tile), S, 160 * k))[..., 0]
+    pore_albedo = (1.0 + pores * np.float32(0.6 * 0.12 / 0.004)).astype(np.float32)  # <= 11 %
     return TileBase(
         albedo=np.clip(albedo, 0.005, 1.0).astype(np.float32),
         displacement=disp.astype(np.float32),
         pores=pores,
         pore_albedo=pore_albedo,
-        phase=phase.astype(np.float32),
-        zones=zones,
+        masks=masks,
         cm_per_texel=cm_per_texel(model, atlas, neutral_vertices),
     )

@@ -158,10 +158,10 @@ def tile_wrinkles(
         Identity-specific amplitude modulation (mean about 1).
     """
     S = atlas.size
-    f = atlas.interpolate(vfields)
-    comp, expa = f[..., 0], f[..., 1]
-    txx, txy, tyy = f[..., 2], f[..., 3], f[..., 4]
-    theta = (0.5 * np.arctan2(2 * txy, txx - tyy)) % np.pi  # principal eigenvector angle
+    f = atlas.interpolate(vfields, pad=0)  # furrows only on covered texels
+    comp, expa = f[..., 0].copy(), f[..., 1].copy()
+    theta = (0.5 * np.arctan2(2 * f[..., 3], f[..., 2] - f[..., 4])) % np.pi  # main axis
+    del f
     direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1).astype(np.float32)
     amp = depth * np.clip(
         (comp - COMPRESSION_THRESHOLD) / (COMPRESSION_FULL - COMPRESSION_THRESHOLD), 0.0, 1.6

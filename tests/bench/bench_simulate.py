@@ -80,9 +80,7 @@ def main():
         wall = time.perf_counter() - t0
         print(f"4096 px, 8 expressions: {wall:.1f} s wall ({secs:.1f} s in job), "
               f"peak RSS (ru_maxrss) {rss:.0f} MiB")  # fmt: skip
-    du = sum(
-        os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(out) for f in fs
-    ) / 2**20
+    du = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(out) for f in fs) / 2**20
     print(f"output {du:.0f} MiB in {out}")
     if args.out is None:
         shutil.rmtree(out, ignore_errors=True)

@@ -1,0 +1,42 @@
+"""Texture cleanup: identity-agnostic coarse mask, MOG2 fine mask, masked blend.
+
+The paper's two-stage masking (section "Data and Preprocessing"): expression textures are
+kept only inside the coarse (hockey-mask + neck) region, and inside it every texel that the
+identity's artist cleaned on the neutral scan (the fine mask: MOG2 with the clean neutral as
+background and the raw neutral as foreground) is replaced by the clean neutral.
+
+Public API
+----------
+- :class:`CleanParams` (``from_dict``, ``as_dict``).
+- Arrays: :func:`coarse_mask`, :func:`fine_mask`, :func:`clean_textures`, :func:`keep_weight`.
+- Files (Snakemake rules): :func:`run_coarse_mask`, :func:`run_fine_mask`,
+  :func:`run_clean_textures`; :func:`tile_paths`, :func:`read_mask`.
+"""
+
+from __future__ import annotations
+
+from .core import (
+    clean_textures,
+    coarse_mask,
+    feather_centred,
+    feather_outward,
+    fine_mask,
+    keep_weight,
+)
+from .params import CleanParams
+from .run import read_mask, run_clean_textures, run_coarse_mask, run_fine_mask, tile_paths
+
+__all__ = [
+    "CleanParams",
+    "clean_textures",
+    "coarse_mask",
+    "feather_centred",
+    "feather_outward",
+    "fine_mask",
+    "keep_weight",
+    "read_mask",
+    "run_clean_textures",
+    "run_coarse_mask",
+    "run_fine_mask",
+    "tile_paths",
+]

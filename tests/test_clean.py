@@ -1,0 +1,399 @@
+"""Texture cleanup: coarse mask, MOG2 fine mask, masked blend, file entry points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from stages.atlas import rasterize_vertex_values
+from stages.clean import (
+    CleanParams,
+    clean_textures,
+    coarse_mask,
+    fine_mask,
+    keep_weight,
+    run_clean_textures,
+    run_coarse_mask,
+    run_fine_mask,
+)
+from stages.errors import InputError
+from stages.imageio import read_image, write_image
+from stages.simulate import DEFAULT_POSED_EXPRESSIONS, simulate_identity
+
+SIZE = 256
+QUIET = {"progress": lambda *_: None}
+
+
+def _read(path):
+    return read_image(path)
+
+
+def _load_identity(root, tiles, expressions):
+    """Per tile: clean neutral, raw neutral, truth and raw of every expression, masks."""
+    out = {}
+    for t in tiles:
+        d = {
+            "clean_a": _read(root / "neutral" / f"clean_albedo.{t}.exr"),
+            "clean_d": _read(root / "neutral" / f"clean_displacement.{t}.exr")[..., 0],
+        }
+        for scan in ("neutral", *expressions):
+            tr = root / "truth" / scan
+            d[scan] = {
+                "true_a": _read(tr / f"albedo.{t}.exr"),
+                "raw_a": _read(tr / f"raw_albedo.{t}.exr"),
+                "raw_d": _read(tr / f"raw_displacement.{t}.exr")[..., 0],
+                "artefacts": _read(tr / f"artefacts.{t}.png")[..., 0] > 0.5,
+            }
+            if scan != "neutral":
+                d[scan]["wrinkle"] = _read(tr / f"wrinkle_displacement.{t}.exr")[..., 0]
+        out[t] = d
+    return out
+
+
+def _library(model, tmp, identity, index, expressions, seed):
+    simulate_identity(
+        model, identity, tmp, seed=seed, identity_index=index, texture_size=SIZE,
+        expressions={k: DEFAULT_POSED_EXPRESSIONS[k] for k in expressions}, **QUIET,
+    )  # fmt: skip
+    root = tmp / identity
+    return root, _load_identity(root, list(model.skin_tiles), expressions)
+
+
+@pytest.fixture(scope="module")
+def demo_data(demo_model, tmp_path_factory):
+    """Two demo identities: index 0 without stubble, index 1 with (seed 7)."""
+    tmp = tmp_path_factory.mktemp("clean_demo")
+    ids = {}
+    for index in (0, 1):
+        ids[index] = _library(demo_model, tmp, f"id{index:03d}", index, ["surprise", "smile"], 7)
+    return demo_model, coarse_mask(demo_model, SIZE), ids
+
+
+@pytest.fixture(scope="module")
+def ict_data(ict_model, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("clean_ict")
+    root, data = _library(ict_model, tmp, "id000", 0, ["surprise"], 3)
+    return ict_model, coarse_mask(ict_model, SIZE), root, data
+
+
+def _iou(a, b, region):
+    return (a & b & region).sum() / max(((a | b) & region).sum(), 1)
+
+
+def _psnr(a, b, region):
+    return 10 * np.log10(1.0 / np.mean((a - b)[region] ** 2))
+
+
+# ------------------------------------------------------------------ params
+def test_params_defaults_and_errors():
+    p = CleanParams.from_dict(None)
+    assert p.history == 1 and p.detect_shadows is False
+    assert CleanParams.from_dict({"close_kernel": 5}).close_kernel == 5
+    with pytest.raises(InputError, match="unknown clean parameter.*varThreshold"):
+        CleanParams.from_dict({"varThreshold": 10})
+    with pytest.raises(InputError, match="open_kernel must be an odd"):
+        CleanParams.from_dict({"open_kernel": 4})
+    with pytest.raises(InputError, match="var_threshold"):
+        CleanParams.from_dict({"var_threshold": 0})
+
+
+# ------------------------------------------------------------------ coarse mask
+def _far_texels(model, size, frac=0.25):
+    """Per tile: texels fully inside skin far (> frac of the head diagonal) from hockey/neck."""
+    keep = model.regions["hockey"] | model.regions["neck"]
+    v = model.template
+    diag = np.linalg.norm(v.max(0) - v.min(0))
+    dist, _ = cKDTree(v[keep]).query(v)
+    far = (dist > frac * diag).astype(np.float32)
+    return {t: (img[..., 0] > 0.999) & cov for t, (img, cov) in
+            rasterize_vertex_values(model, far, size).items()}  # fmt: skip
+
+
+def _check_coarse(model, masks):
+    inside = rasterize_vertex_values(
+        model, (model.regions["hockey"] | model.regions["neck"]).astype(np.float32), SIZE
+    )
+    far = _far_texels(model, SIZE)
+    assert set(masks) == set(model.skin_tiles)
+    n_far = 0
+    for t, m in masks.items():
+        assert m.shape == (SIZE, SIZE) and m.dtype == np.float32
+        assert m.min() >= 0 and m.max() <= 1
+        region = (inside[t][0][..., 0] > 0.999) & inside[t][1]
+        if region.any():
+            assert (m[region] >= 0.5).mean() > 0.97
+            assert m[region].mean() > 0.85
+        assert np.all(m[far[t]] == 0)
+        n_far += int(far[t].sum())
+    assert n_far > 100  # the check above looked at something
+    soft = sum(int(((m > 0.02) & (m < 0.98)).sum()) for m in masks.values())
+    assert soft > 100
+
+
+def test_coarse_mask_demo(demo_model):
+    masks = coarse_mask(demo_model, SIZE, feather_px=8)
+    _check_coarse(demo_model, masks)
+    hard = coarse_mask(demo_model, SIZE, feather_px=0)[1001]
+    assert set(np.unique(hard)) <= {0.0, 1.0}
+    # the top of the demo head (far from face and neck) is zero
+    top = demo_model.template[:, 1] > np.percentile(demo_model.template[:, 1], 97)
+    img, cov = rasterize_vertex_values(demo_model, top.astype(np.float32), SIZE)[1001]
+    assert np.all(masks[1001][(img[..., 0] > 0.999) & cov] == 0)
+
+
+@pytest.mark.ict
+def test_coarse_mask_ict(ict_model):
+    masks = coarse_mask(ict_model, SIZE, feather_px=8)
+    assert sorted(masks) == [1001, 1002]
+    _check_coarse(ict_model, masks)
+    assert masks[1002].max() == 1.0  # the neck lies in the back-of-head tile
+
+
+def test_coarse_mask_unknown_region(demo_model):
+    with pytest.raises(ValueError, match="unknown coarse-mask region"):
+        coarse_mask(demo_model, 64, regions=("hockey", "scalp"))
+
+
+# ------------------------------------------------------------------ fine mask + cleaning
+def _evaluate(coarse, data, expressions, params=None):
+    """Figures per tile; asserts the acceptance thresholds."""
+    rows = []
+    for t, d in data.items():
+        c = coarse[t]
+        region, core = c > 0, c >= 0.5
+        n = d["neutral"]
+        fine = fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], c, params)
+        iou_n = _iou(fine, n["artefacts"], region)
+        assert iou_n >= 0.8, (t, iou_n)
+        for e in expressions:
+            x = d[e]
+            sig = np.abs(x["wrinkle"]) > 0.1 * np.abs(x["wrinkle"]).max()
+            kept = 1 - (sig & fine).sum() / max(sig.sum(), 1)
+            assert kept >= 0.95, (t, e, kept)
+            cl_a, _ = clean_textures(
+                x["raw_a"], x["raw_d"], None, d["clean_a"], d["clean_d"], c, fine
+            )
+            raw_psnr = _psnr(x["raw_a"], x["true_a"], core)
+            cl_psnr = _psnr(cl_a, x["true_a"], core)
+            # artefacts are identity-specific (same texels in every scan of the identity), so
+            # the neutral's fine mask cleans the expression scans: the acceptance criterion
+            assert cl_psnr >= 35 and cl_psnr > raw_psnr, (t, e, raw_psnr, cl_psnr)
+            assert _iou(fine, x["artefacts"], region) >= 0.8, (t, e)
+            # identity-stable artefacts (the neutral's, composed onto the true expression):
+            # the case the method is for
+            stable = np.where(n["artefacts"][..., None], n["raw_a"], x["true_a"])
+            st_a, _ = clean_textures(stable, x["raw_d"], None, d["clean_a"], d["clean_d"], c, fine)
+            st_raw, st_cl = _psnr(stable, x["true_a"], core), _psnr(st_a, x["true_a"], core)
+            assert st_cl >= 35 and st_cl > st_raw, (t, e, st_raw, st_cl)
+            rows.append((t, e, iou_n, _iou(fine, x["artefacts"], region), kept,
+                         raw_psnr, cl_psnr, st_raw, st_cl))  # fmt: skip
+    for r in rows:
+        print(
+            "tile {} {}: IoU neutral {:.3f} expr {:.3f}, wrinkles kept {:.3f}, PSNR raw {:.2f} "
+            "cleaned {:.2f}, stable raw {:.2f} cleaned {:.2f}".format(*r)
+        )
+    return rows
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["no_stubble", "stubble"])
+def test_fine_mask_and_cleaning_demo(demo_data, index):
+    _, coarse, ids = demo_data
+    _evaluate(coarse, ids[index][1], ["surprise", "smile"])
+
+
+@pytest.mark.ict
+def test_fine_mask_and_cleaning_ict(ict_data):
+    _, coarse, _, data = ict_data
+    rows = _evaluate(coarse, data, ["surprise"])
+    assert sorted({r[0] for r in rows}) == [1001, 1002]
+
+
+def test_identical_raw_gives_empty_mask(demo_data):
+    _, coarse, ids = demo_data
+    d = ids[1][1][1001]
+    assert not fine_mask(d["clean_a"], d["clean_d"], d["clean_a"], d["clean_d"], coarse[1001]).any()
+    # and the artefacts are found at all (the test above is not vacuous)
+    n = d["neutral"]
+    assert fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], coarse[1001]).sum() > 100
+
+
+def test_dilation_margin_trades_iou(demo_data):
+    _, coarse, ids = demo_data
+    d = ids[0][1][1001]
+    n = d["neutral"]
+    base = fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], coarse[1001])
+    wide = fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], coarse[1001],
+                     {"dilation_px": 2})  # fmt: skip
+    assert wide.sum() > 2 * base.sum() and (base <= wide).all()
+
+
+def test_blend_weights_and_coverage_hole(demo_data):
+    _, coarse, ids = demo_data
+    d = ids[0][1][1001]
+    x, n = d["surprise"], d["neutral"]
+    c = coarse[1001]
+    fine = fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], c)
+    cov = np.ones((SIZE, SIZE), bool)
+    cov[100:130, 100:140] = False  # a hole the scan did not cover
+    a, disp = clean_textures(x["raw_a"], x["raw_d"], cov, d["clean_a"], d["clean_d"], c, fine, 2)
+    assert a.shape == (SIZE, SIZE, 3) and disp.shape == (SIZE, SIZE)
+    replaced = fine | ~cov | (c == 0)
+    np.testing.assert_allclose(a[replaced], d["clean_a"][replaced], atol=1e-6)
+    np.testing.assert_allclose(disp[replaced], d["clean_d"][replaced], atol=1e-6)
+    w = keep_weight(c, fine, cov, 2)
+    keep = w == 1
+    assert keep.sum() > 1000
+    np.testing.assert_array_equal(a[keep], x["raw_a"][keep])
+    soft = (w > 0) & (w < 1)
+    assert soft[95:135, 95:145].any()  # feathered border around the hole
+    # no seam: the hard-mask result differs from the soft one only in a thin band
+    hard = keep_weight(c, fine, cov, 0)
+    assert ((hard > 0) & (hard < 1)).sum() < ((w > 0) & (w < 1)).sum()
+
+
+# ------------------------------------------------------------------ files
+def _write_inputs(tmp, data, tiles, expr):
+    """Raw textures as perfectly baked inputs, in the pipeline layout."""
+    paths = {}
+    for t in tiles:
+        d = data[t]
+        for scan in ("neutral", expr):
+            base = tmp / "textures" / scan
+            write_image(base / f"albedo.{t}.exr", d[scan]["raw_a"])
+            write_image(base / f"displacement.{t}.exr", d[scan]["raw_d"])
+            write_image(base / f"coverage.{t}.png", np.ones((SIZE, SIZE), np.float32))
+    paths["tex"] = str(tmp / "textures" / "{scan}" / "{kind}.{{tile}}.exr")
+    return paths
+
+
+def _run_all(model_path, clean_root, tmp, tiles, expr):
+    coarse = run_coarse_mask(model_path, str(tmp / "masks" / "coarse.{tile}.png"), SIZE, 8,
+                             **QUIET)  # fmt: skip
+    tex = tmp / "textures"
+    fine = {t: str(tmp / "masks" / "id" / f"fine.{t}.png") for t in tiles}
+    stats = run_fine_mask(
+        [clean_root / "neutral" / f"clean_albedo.{t}.exr" for t in tiles],
+        [clean_root / "neutral" / f"clean_displacement.{t}.exr" for t in tiles],
+        {t: tex / "neutral" / f"albedo.{t}.exr" for t in tiles},
+        str(tex / "neutral" / "displacement.{tile}.exr"),
+        coarse, fine, params={"close_kernel": 3},
+        preview_png=tmp / "masks" / "id" / "fine_preview.png", **QUIET,
+    )  # fmt: skip
+    out = tmp / "textures_clean" / "id" / expr
+    run_clean_textures(
+        [tex / expr / f"albedo.{t}.exr" for t in tiles],
+        [tex / expr / f"displacement.{t}.exr" for t in tiles],
+        [tex / expr / f"coverage.{t}.png" for t in tiles],
+        [clean_root / "neutral" / f"clean_albedo.{t}.exr" for t in tiles],
+        [clean_root / "neutral" / f"clean_displacement.{t}.exr" for t in tiles],
+        coarse, list(fine.values()),
+        str(out / "albedo.{tile}.exr"), [out / f"displacement.{t}.exr" for t in tiles],
+        preview_png=out / "preview.png", preview_size=64, **QUIET,
+    )  # fmt: skip
+    return coarse, fine, stats, out
+
+
+def test_run_pipeline_demo(demo_data, tmp_path):
+    model, coarse_arr, ids = demo_data
+    root, data = ids[1]
+    model_path = tmp_path / "face_model.npz"
+    model.save(model_path)
+    _write_inputs(tmp_path, data, [1001], "surprise")
+    coarse, fine, stats, out = _run_all(model_path, root, tmp_path, [1001], "surprise")
+    c = read_image(coarse[1001])[..., 0]
+    np.testing.assert_allclose(c, coarse_arr[1001], atol=0.5 / 255 + 1e-6)
+    f = read_image(fine[1001])[..., 0]
+    assert set(np.unique(f)) <= {0.0, 1.0} and stats["tiles"][1001]["texels"] == int(f.sum())
+    a = read_image(out / "albedo.1001.exr", channels=3, size=SIZE)
+    disp = read_image(out / "displacement.1001.exr", channels=1, size=SIZE)
+    assert np.isfinite(a).all() and np.isfinite(disp).all()
+    far = c == 0
+    np.testing.assert_allclose(a[far], data[1001]["clean_a"][far], atol=2e-3)  # half floats
+    prev = read_image(out / "preview.png")
+    assert prev.shape == (64, 3 * 64, 3)
+    assert (tmp_path / "masks" / "id" / "fine_preview.png").exists()
+    assert not list(tmp_path.rglob("*.partial*"))
+
+
+@pytest.mark.ict
+def test_run_pipeline_ict(ict_data, tmp_path):
+    model, _, root, data = ict_data
+    model_path = tmp_path / "face_model.npz"
+    model.save(model_path)
+    _write_inputs(tmp_path, data, [1001, 1002], "surprise")
+    coarse, fine, _, out = _run_all(model_path, root, tmp_path, [1001, 1002], "surprise")
+    assert sorted(coarse) == [1001, 1002]
+    for t in (1001, 1002):
+        assert (out / f"albedo.{t}.exr").exists() and (out / f"displacement.{t}.exr").exists()
+    assert read_image(out / "preview.png").shape == (2 * 64, 3 * 64, 3)
+
+
+def test_user_coarse_mask(demo_data, tmp_path):
+    model = demo_data[0]
+    model.save(tmp_path / "m.npz")
+    user = np.zeros((SIZE, SIZE, 3), np.float32)
+    user[50:100, 60:120] = 1.0
+    write_image(tmp_path / "user.1001.png", user)
+    out = run_coarse_mask(tmp_path / "m.npz", [tmp_path / "coarse.1001.png"], SIZE,
+                          user_mask=str(tmp_path / "user.{tile}.png"), **QUIET)  # fmt: skip
+    m = read_image(out[1001])[..., 0]
+    assert m[50:100, 60:120].min() == 1.0 and m.sum() == 50 * 60
+    write_image(tmp_path / "small.1001.png", user[:128, :128])
+    with pytest.raises(InputError, match=r"small\.1001\.png.*expected size 256x256"):
+        run_coarse_mask(tmp_path / "m.npz", {1001: tmp_path / "c.png"}, SIZE,
+                        user_mask={1001: tmp_path / "small.1001.png"}, **QUIET)  # fmt: skip
+
+
+def test_bad_inputs_name_the_file(demo_data, tmp_path):
+    model, coarse_arr, ids = demo_data
+    root, data = ids[0]
+    d = data[1001]
+    write_image(tmp_path / "coarse.1001.png", coarse_arr[1001])
+    clean_a = root / "neutral" / "clean_albedo.1001.exr"
+    clean_d = root / "neutral" / "clean_displacement.1001.exr"
+    raw_a = root / "truth" / "neutral" / "raw_albedo.1001.exr"
+    raw_d = root / "truth" / "neutral" / "raw_displacement.1001.exr"
+    write_image(tmp_path / "small.1001.png", coarse_arr[1001][:128, :128])
+    write_image(tmp_path / "grey.1001.exr", d["clean_a"][..., 0])
+    write_image(tmp_path / "small_d.1001.exr", d["clean_d"][:128, :128])
+    (tmp_path / "junk.1001.exr").write_bytes(b"not an image at all")
+
+    def fine(**kw):
+        args = dict(clean_albedo=[clean_a], clean_displacement=[clean_d], raw_albedo=[raw_a],
+                    raw_displacement=[raw_d], coarse=[tmp_path / "coarse.1001.png"],
+                    outputs=[tmp_path / "fine.1001.png"])  # fmt: skip
+        args.update(kw)
+        run_fine_mask(**args, **QUIET)
+
+    with pytest.raises(InputError, match=r"small\.1001\.png: expected size 256x256"):
+        fine(coarse=[tmp_path / "small.1001.png"])
+    with pytest.raises(InputError, match=r"grey\.1001\.exr: expected 3 channels, found 1"):
+        fine(raw_albedo=[tmp_path / "grey.1001.exr"])
+    with pytest.raises(InputError, match=r"small_d\.1001\.exr: expected size"):
+        fine(raw_displacement=[tmp_path / "small_d.1001.exr"])
+    with pytest.raises(InputError, match=r"junk\.1001\.exr: cannot open"):
+        fine(clean_displacement=[tmp_path / "junk.1001.exr"])
+    with pytest.raises(InputError, match=r"missing\.1001\.exr: file does not exist"):
+        fine(raw_albedo=[tmp_path / "missing.1001.exr"])
+    with pytest.raises(InputError, match="tiles"):
+        fine(coarse=[tmp_path / "coarse.1002.png"])
+    with pytest.raises(InputError, match="unknown clean parameter"):
+        fine(params={"close": 3})
+    assert not (tmp_path / "fine.1001.png").exists()
+    fine()
+    assert (tmp_path / "fine.1001.png").exists()
+    # the cleaning step checks its inputs the same way
+    with pytest.raises(InputError, match=r"grey\.1001\.exr: expected 3 channels"):
+        run_clean_textures(
+            [tmp_path / "grey.1001.exr"], [raw_d], None, [clean_a], [clean_d],
+            [tmp_path / "coarse.1001.png"], [tmp_path / "fine.1001.png"],
+            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"], **QUIET,
+        )  # fmt: skip
+    with pytest.raises(InputError, match=r"small\.1001\.png: expected size"):
+        run_clean_textures(
+            [raw_a], [raw_d], [tmp_path / "small.1001.png"], [clean_a], [clean_d],
+            [tmp_path / "coarse.1001.png"], [tmp_path / "fine.1001.png"],
+            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"], **QUIET,
+        )  # fmt: skip
+    assert not (tmp_path / "o_a.1001.exr").exists()
