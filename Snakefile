@@ -11,6 +11,8 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/facemodel.smk"
 include: "workflow/rules/atlas.smk"
 include: "workflow/rules/simulate.smk"
+include: "workflow/rules/register.smk"
+include: "workflow/rules/clean.smk"
 
 
 rule all:

@@ -126,3 +126,11 @@ def check_config(config: dict) -> None:
     model_expression_names(config)
     if config["scans"]["source"] == "demo":
         posed_expressions(config)
+    from stages.clean import CleanParams
+    from stages.register import check_params
+
+    try:
+        check_params(config["registration"]["params"])
+    except InputError as exc:
+        raise InputError(f"config registration.params: {exc}") from None
+    CleanParams.from_dict(config["clean"]["params"])

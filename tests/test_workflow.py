@@ -13,7 +13,16 @@ import pytest
 
 from tests.conftest import ROOT
 
-COPY = ["Snakefile", "workflow", "stages", "config", "resources"]
+COPY = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
+TEST_CONFIG = """\
+atlas:
+  preview_size: 128
+scans:
+  identities: 3
+  expression_identities: 1
+  expressions: [smile]
+  texture_size: 128
+"""
 
 
 def snakemake(workdir: Path, *args, check=True):
@@ -32,7 +41,7 @@ def workdir(tmp_path):
             shutil.copytree(src, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
         elif src.exists():
             shutil.copy2(src, tmp_path / name)
-    (tmp_path / "config" / "test.yaml").write_text("atlas:\n  preview_size: 128\n")
+    (tmp_path / "config" / "test.yaml").write_text(TEST_CONFIG)
     return tmp_path
 
 
@@ -65,6 +74,7 @@ def test_dry_run_lists_every_job(workdir):
     assert jobs["build_face_model"] == 1
     assert jobs["tension_atlas"] == len(EXPRESSION_NAMES)
     assert jobs["summarize_atlas"] == 1
+    assert jobs["simulate_scans"] == 3
     assert jobs["all"] == 1
 
 
@@ -145,3 +155,30 @@ def test_ict_config_runs_one_atlas_target(workdir, ict_path):
     stats = json.loads((workdir / target).read_text())
     assert stats["hockey_max_compression"] > 0.05
     assert not (workdir / "results" / "model" / "FaceXModel").exists()  # read in place
+
+
+def test_same_outputs_at_any_core_count(tmp_path):
+    """The same config gives byte-identical scan libraries with 1 and 2 cores."""
+    import hashlib
+
+    digests = []
+    for cores in ("1", "2"):
+        work = tmp_path / f"cores{cores}"
+        work.mkdir()
+        for name in COPY:
+            src = ROOT / name
+            if src.is_dir():
+                shutil.copytree(src, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+            else:
+                shutil.copy2(src, work / name)
+        (work / "config" / "test.yaml").write_text(TEST_CONFIG)
+        cmd = [sys.executable, "-m", "snakemake", "--cores", cores, "results/scans/id000",
+               "results/scans/id001", "--configfile", "config/test.yaml"]  # fmt: skip
+        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        files = sorted(p for p in (work / "results" / "scans").rglob("*") if p.is_file())
+        digests.append(
+            {str(p.relative_to(work)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+        )
+    assert len(digests[0]) > 20
+    assert digests[0] == digests[1]

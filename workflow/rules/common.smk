@@ -11,6 +11,7 @@ from stages.config import (  # noqa: E402
     identity_table,
     model_expression_names,
     posed_expressions,
+    skin_tiles,
 )
 
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
@@ -70,6 +71,88 @@ def identity_posed(wildcards):
     return {name: POSED[name] for name in IDENTITY[wildcards.identity]["expressions"]}
 
 
+TILES = skin_tiles(config)
+SCAN_ROOT = "results/scans" if SIMULATED else config["scans"]["source"]
+TEXTURE_SIZE = config["scans"]["texture_size"]
+EXPRESSION_IDENTITIES = [row["identity"] for row in IDENTITY_TABLE if row["expressions"]]
+
+
+def scan_files(identity, scan):
+    """Input files of one scan: the simulated identity folder, or the real scan's files."""
+    if SIMULATED:
+        return [f"results/scans/{identity}"]
+    folder = os.path.join(SCAN_ROOT, identity, scan)
+    names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    wanted = ("scan.", "albedo.", "displacement.", "landmarks.json")
+    return [os.path.join(folder, n) for n in names if n.startswith(wanted)]
+
+
+def scan_input(wildcards):
+    return scan_files(wildcards.identity, wildcards.expression)
+
+
+def scan_dir(wildcards):
+    return os.path.join(SCAN_ROOT, wildcards.identity, wildcards.expression)
+
+
+def neutral_registration(wildcards):
+    """The identity's registered neutral, for expression scans (the identity is held)."""
+    if wildcards.expression == "neutral":
+        return []
+    return f"results/registered/{wildcards.identity}/neutral.npz"
+
+
+def clean_neutral(kind):
+    """Input function: the identity's artist-clean neutral textures (one per skin tile)."""
+
+    def inputs(wildcards):
+        if SIMULATED:
+            return [f"results/scans/{wildcards.identity}"]
+        return [
+            os.path.join(SCAN_ROOT, wildcards.identity, "neutral", f"clean_{kind}.{tile}.exr")
+            for tile in TILES
+        ]
+
+    return inputs
+
+
+def clean_neutral_paths(wildcards, kind):
+    """Per-tile paths of the clean neutral textures (for params)."""
+    return {
+        tile: os.path.join(SCAN_ROOT, wildcards.identity, "neutral", f"clean_{kind}.{tile}.exr")
+        for tile in TILES
+    }
+
+
+def clean_albedo_paths(wildcards):
+    return clean_neutral_paths(wildcards, "albedo")
+
+
+def clean_displacement_paths(wildcards):
+    return clean_neutral_paths(wildcards, "displacement")
+
+
+def per_tile(pattern):
+    """``pattern`` expanded over the skin tiles (other braces kept for Snakemake)."""
+    return [pattern.replace("{tile}", str(tile)) for tile in TILES]
+
+
+def registration_outputs():
+    return [
+        f"results/registered/{row['identity']}/{scan}.npz"
+        for row in IDENTITY_TABLE
+        for scan in ["neutral", *row["expressions"]]
+    ]
+
+
+def cleaned_outputs():
+    return [
+        f"results/textures_clean/{row['identity']}/{expr}/preview.png"
+        for row in IDENTITY_TABLE
+        for expr in row["expressions"]
+    ]
+
+
 def scan_outputs():
     if not SIMULATED:
         return []
@@ -82,4 +165,6 @@ def all_outputs():
         "results/atlas/stats.csv",
         *atlas_outputs(),
         *scan_outputs(),
+        *registration_outputs(),
+        *cleaned_outputs(),
     ]

@@ -170,3 +170,58 @@ properties:
         maximum: 3
         default: 1
         description: 1-to-4 triangle splits of the skin surface that make the scan topology denser.
+  registration:
+    type: object
+    description: >
+      Scan registration (rigid with scale, model fit, Laplacian refinement, texture baking into
+      model UV at scans.texture_size texels per tile).
+    additionalProperties: false
+    default: {}
+    properties:
+      params:
+        type: object
+        default: {}
+        description: >
+          Overrides of stages.register.DEFAULT_PARAMS (documented there), e.g.
+          {fit_iterations: 60, smoothness: 20}. Unknown names are an error.
+  clean:
+    type: object
+    description: >
+      Texture cleanup (paper Sec. 3.2): a coarse region mask shared by all identities and a
+      per-identity fine mask from MOG2 background subtraction (Zivkovic 2006) of the raw
+      neutral against the artist-clean neutral.
+    additionalProperties: false
+    default: {}
+    properties:
+      coarse_feather_px:
+        type: number
+        minimum: 0
+        default: 8
+        description: Width in texels of the smooth ramp on the coarse mask's border.
+      coarse_regions:
+        type: array
+        items: {type: string, enum: [face, hockey, neck, eyes, lips, brows, skin]}
+        default: [hockey, neck]
+        description: Face-model vertex regions whose union is the coarse mask.
+      coarse_user_mask:
+        type: [string, "null"]
+        default: null
+        description: >
+          Optional user-drawn mask, a path pattern with {tile} (one image per skin tile,
+          scans.texture_size square, 1 channel or RGB(A) read as luminance), used instead
+          of the regions.
+      params:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: Fine-mask and blending parameters (stages.clean.CleanParams).
+        properties:
+          history: {type: integer, minimum: 1, default: 1, description: "MOG2 history; the clean neutral is applied once at learning rate 1."}
+          var_threshold: {type: number, exclusiveMinimum: 0, default: 16.0, description: "MOG2 squared Mahalanobis threshold on 0-255 levels (16 flags about 15.5 levels in one channel); lower flags more."}
+          detect_shadows: {type: boolean, default: false, description: "MOG2 shadow detection; off means darker texels count as changes."}
+          displacement_scale: {type: ["number", "null"], default: null, description: "Model units spanned by the 255 levels that displacement is mapped to; null uses the 0.5-99.5 percentile range of the clean map."}
+          open_kernel: {type: integer, minimum: 1, default: 1, description: "Odd side in texels of the opening that removes isolated noise; 1 is off (3 or more erases 1-texel hair strands)."}
+          close_kernel: {type: integer, minimum: 1, default: 3, description: "Odd side in texels of the closing that fills small gaps; 1 is off."}
+          min_component_area: {type: integer, minimum: 1, default: 1, description: "Drop 8-connected mask components smaller than this many texels; 1 keeps all."}
+          dilation_px: {type: integer, minimum: 0, default: 0, description: "Safety margin grown around the fine mask (it can swallow wrinkles next to artefacts)."}
+          feather_px: {type: number, minimum: 0, default: 2.0, description: "Width in texels of the soft blend outside replaced texels when cleaning."}

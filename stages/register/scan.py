@@ -1,0 +1,192 @@
+"""Reading and validating one raw scan folder: mesh, textures and optional landmarks.
+
+Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB, linear),
+``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
+``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame.
+Every problem is one :class:`stages.errors.InputError` naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stages.errors import InputError
+from stages.imageio import read_image
+from stages.mesh import read_mesh
+
+from .geometry import edge_face_counts
+
+__all__ = ["Scan", "find_file", "load_scan", "read_landmarks"]
+
+MESH_NAMES = ("scan.obj", "scan.ply", "scan.OBJ", "scan.PLY")
+TEXTURE_EXTENSIONS = (".exr", ".tif", ".tiff", ".png")
+
+
+@dataclass
+class Scan:
+    """One raw scan in its own frame and topology.
+
+    Attributes
+    ----------
+    vertices : (N, 3) float64
+        Scan frame.
+    tris : (K, 3) int64
+        Triangles (polygons fan-triangulated, degenerate ones dropped).
+    uvs : (T, 2) float64
+        The scan's own atlas (tile 1001).
+    uv_tris : (K, 3) int64
+        UV index of every triangle corner.
+    albedo : (H, W, 3) float32
+    displacement : (H', W') float32
+    landmarks : (68, 3) float64 or None
+        Scan frame.
+    paths : dict of str -> str
+        ``mesh``, ``albedo``, ``displacement`` and ``landmarks`` (when present).
+    """
+
+    vertices: np.ndarray
+    tris: np.ndarray
+    uvs: np.ndarray
+    uv_tris: np.ndarray
+    albedo: np.ndarray
+    displacement: np.ndarray
+    landmarks: np.ndarray | None = None
+    paths: dict = field(default_factory=dict)
+
+
+def find_file(folder: str, stem: str, extensions=TEXTURE_EXTENSIONS) -> str:
+    """The first ``<folder>/<stem><ext>`` that exists; InputError naming the folder if none."""
+    for ext in extensions:
+        p = os.path.join(folder, stem + ext)
+        if os.path.exists(p):
+            return p
+    raise InputError(
+        f"no {stem} file ({', '.join(stem + e for e in extensions)}) in the scan folder", folder
+    )
+
+
+def read_landmarks(path: str) -> np.ndarray:
+    """Read ``landmarks.json``: 68 finite 3D points (iBUG convention).
+
+    Returns
+    -------
+    (68, 3) float64
+    """
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read landmarks JSON ({exc})", path) from exc
+    if not isinstance(data, dict) or "points" not in data:
+        raise InputError('landmarks JSON must be an object with a "points" list', path)
+    conv = data.get("convention", "ibug68")
+    if conv != "ibug68":
+        raise InputError(f'landmark convention {conv!r} is not supported (only "ibug68")', path)
+    try:
+        pts = np.asarray(data["points"], dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"landmark points are not numeric ({exc})", path) from exc
+    if pts.ndim != 2 or pts.shape != (68, 3):
+        raise InputError(
+            f"expected 68 landmark points of 3 coordinates, got shape {pts.shape}", path
+        )
+    if not np.isfinite(pts).all():
+        raise InputError("landmark points hold NaN or infinite values", path)
+    return pts
+
+
+def _read_texture(path: str, what: str, allowed: tuple[int, ...]) -> np.ndarray:
+    img = read_image(path)
+    if img.shape[2] not in allowed:
+        want = " or ".join(str(a) for a in allowed)
+        raise InputError(f"{what} texture must have {want} channels, found {img.shape[2]}", path)
+    if min(img.shape[:2]) < 2:
+        raise InputError(f"{what} texture is too small ({img.shape[0]}x{img.shape[1]})", path)
+    return img
+
+
+def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
+    """Read and validate a scan folder.
+
+    Parameters
+    ----------
+    scan_dir : path
+    check_manifold : bool
+        Refuse meshes with edges shared by more than two triangles.
+
+    Returns
+    -------
+    Scan
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable files, a mesh without faces or UVs, non-finite vertices, a
+        non-manifold mesh, malformed landmarks, textures of the wrong channel count.
+    """
+    scan_dir = os.fspath(scan_dir)
+    if not os.path.isdir(scan_dir):
+        raise InputError("scan folder does not exist", scan_dir)
+    mesh_path = None
+    for name in MESH_NAMES:
+        if os.path.exists(os.path.join(scan_dir, name)):
+            mesh_path = os.path.join(scan_dir, name)
+            break
+    if mesh_path is None:
+        raise InputError("no scan.obj or scan.ply in the scan folder", scan_dir)
+    mesh = read_mesh(mesh_path)
+    v = mesh.vertices
+    if not np.isfinite(v).all():
+        bad = int(np.argmin(np.isfinite(v).all(axis=1)))
+        raise InputError(f"scan vertex {bad} has NaN or infinite coordinates", mesh_path)
+    if len(mesh.faces) == 0:
+        raise InputError("scan mesh has no faces", mesh_path)
+    if mesh.uvs is None or mesh.uv_faces is None:
+        raise InputError("scan mesh has no texture coordinates (UVs)", mesh_path)
+    tris = mesh.faces.triangulate()
+    uv_tris = mesh.uv_faces.triangulate()
+    if len(tris) == 0:
+        raise InputError("scan mesh has no polygons with 3 or more corners", mesh_path)
+    if not np.isfinite(mesh.uvs).all():
+        raise InputError("scan UVs hold NaN or infinite values", mesh_path)
+    p = v[tris]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    distinct = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 2] != tris[:, 0])
+    keep = distinct & (area2 > 1e-14 * max(float(np.ptp(v, axis=0).max()), 1e-30) ** 2)
+    tris, uv_tris = tris[keep], uv_tris[keep]
+    if len(tris) == 0:
+        raise InputError("scan mesh has only degenerate triangles", mesh_path)
+    if check_manifold:
+        e, counts = edge_face_counts(tris, len(v))
+        over = counts > 2
+        if over.any():
+            a, b = e[np.argmax(over)]
+            raise InputError(
+                f"scan mesh is non-manifold: {int(over.sum())} edges are shared by more than "
+                f"two faces (first: vertices {a}-{b}, {int(counts[over].max())} faces at most)",
+                mesh_path,
+            )
+    albedo_path = find_file(scan_dir, "albedo")
+    disp_path = find_file(scan_dir, "displacement")
+    albedo = _read_texture(albedo_path, "albedo", (3, 4))[..., :3]
+    disp = _read_texture(disp_path, "displacement", (1,))[..., 0]
+    paths = {"mesh": mesh_path, "albedo": albedo_path, "displacement": disp_path}
+    landmarks = None
+    lm_path = os.path.join(scan_dir, "landmarks.json")
+    if os.path.exists(lm_path):
+        landmarks = read_landmarks(lm_path)
+        paths["landmarks"] = lm_path
+    return Scan(
+        vertices=np.asarray(v, dtype=np.float64),
+        tris=tris,
+        uvs=np.asarray(mesh.uvs, dtype=np.float64),
+        uv_tris=uv_tris,
+        albedo=np.ascontiguousarray(albedo),
+        displacement=np.ascontiguousarray(disp),
+        landmarks=landmarks,
+        paths=paths,
+    )

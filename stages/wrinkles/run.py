@@ -1,0 +1,413 @@
+"""File-level entry points of the wrinkle-map stage: tension maps, then aggregation.
+
+File naming (the lead's rules pass explicit paths; the helpers build the standard ones)::
+
+    results/tension_maps/{identity}/{expr}.{tile}.exr        2 channels: compression, expansion
+    results/wrinkles/{identity}/{expanded,compressed}_{albedo,displacement}.{tile}.exr
+    results/wrinkles/{identity}/manifest.json, preview.png
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+
+import cv2
+import numpy as np
+
+from stages.errors import InputError
+from stages.facemodel import FaceModel, load
+from stages.imageio import srgb_to_linear, write_image, write_preview_png
+from stages.io import write_text
+from stages.tension import TensionParams
+from stages.uvraster import tension_preview
+
+from .aggregate import DEFAULT_BLOCK_ROWS, aggregate_rows, check_temperature
+from .maps import load_registered, tension_maps
+from .rows import ImageStack, image_header
+
+__all__ = [
+    "MAP_NAMES",
+    "FORMULA",
+    "tension_map_paths",
+    "wrinkle_map_paths",
+    "run_tension_maps",
+    "run_aggregate",
+    "sha256",
+    "staged_writes",
+    "panel",
+    "grid",
+]
+
+#: The four wrinkle maps, in manifest order.
+MAP_NAMES = (
+    "compressed_albedo",
+    "compressed_displacement",
+    "expanded_albedo",
+    "expanded_displacement",
+)
+#: Channels per texture kind.
+CHANNELS = {"albedo": 3, "displacement": 1}
+#: The aggregation formula, recorded in every manifest.
+FORMULA = (
+    "per texel: a_0 = 1 (neutral), a_j = c_j * exp(c_j / T) for expression j with tension c_j "
+    "in [0,1]; w_j = a_j / sum_k a_k; map = sum_j w_j * texture_j"
+)
+
+
+def _progress(progress):
+    return progress if progress is not None else (lambda *_: None)
+
+
+def sha256(path) -> str:
+    """Hex sha256 of a file's bytes."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def tension_map_paths(out_dir, expressions, tiles) -> dict:
+    """``{expr: {tile: out_dir/expr.tile.exr}}``."""
+    d = os.fspath(out_dir)
+    return {e: {t: os.path.join(d, f"{e}.{t}.exr") for t in tiles} for e in expressions}
+
+
+def wrinkle_map_paths(out_dir, tiles) -> dict:
+    """``{map name: {tile: out_dir/name.tile.exr}}`` for the four :data:`MAP_NAMES`."""
+    d = os.fspath(out_dir)
+    return {m: {t: os.path.join(d, f"{m}.{t}.exr") for t in tiles} for m in MAP_NAMES}
+
+
+@contextlib.contextmanager
+def staged_writes():
+    """Collect writes to temporary names; rename them all into place only if the block succeeds.
+
+    Yields ``stage(path) -> temporary path`` (same folder and extension). A failure anywhere in
+    the block leaves every destination untouched (so a bad input found in the last tile does not
+    replace the first tile's previous outputs).
+    """
+    staged = []
+
+    def stage(path):
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        os.makedirs(folder, exist_ok=True)
+        stem, ext = os.path.splitext(os.path.basename(path))
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{ext}", dir=folder)
+        os.close(fd)
+        staged.append((tmp, path))
+        return tmp
+
+    try:
+        yield stage
+        for tmp, path in staged:  # every output written: rename into place
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in staged:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(tmp)
+        raise
+
+
+def _model(model) -> FaceModel:
+    return model if isinstance(model, FaceModel) else load(model)
+
+
+def run_tension_maps(
+    model,
+    neutral_mesh,
+    expression_meshes: dict,
+    outputs: dict,
+    *,
+    tension_params: dict | None = None,
+    size: int | None = None,
+    reference_texture=None,
+    pad: int = 4,
+    progress=print,
+) -> dict:
+    """Write the compression/expansion maps of every expression of one identity.
+
+    Parameters
+    ----------
+    model : FaceModel or path
+        The face model (``results/model/face_model.npz``).
+    neutral_mesh : path
+        ``results/registered/{identity}/neutral.npz``.
+    expression_meshes : dict of str -> path
+        ``results/registered/{identity}/{expr}.npz`` per expression.
+    outputs : dict of str -> dict of tile -> path
+        ``results/tension_maps/{identity}/{expr}.{tile}.exr`` (see :func:`tension_map_paths`);
+        must name every expression and every skin tile of the model.
+    tension_params : dict, optional
+        :class:`~stages.tension.TensionParams` keys.
+    size : int, optional
+        Texels per tile edge. Default: the size of ``reference_texture``.
+    reference_texture : path, optional
+        A texture of the identity (e.g. its clean neutral albedo) whose size the maps take.
+    pad : int
+        Rings of island padding.
+    progress : callable
+
+    Returns
+    -------
+    dict with ``expressions``, ``tiles``, ``size``, per-expression max weights.
+    """
+    progress = _progress(progress)
+    model = _model(model)
+    params = TensionParams.from_dict(tension_params)
+    if size is None:
+        if reference_texture is None:
+            raise ValueError("give size or reference_texture")
+        h, w, _ = image_header(reference_texture)
+        if h != w:
+            raise InputError(f"textures must be square, found {h}x{w}", reference_texture)
+        size = h
+    if not expression_meshes:
+        raise InputError("no expression meshes given for the tension maps")
+    neutral = load_registered(neutral_mesh, model.n_vertices)
+    exprs = {
+        e: load_registered(p, model.n_vertices) for e, p in expression_meshes.items()
+    }  # a few dozen meshes at most
+    for e in exprs:
+        missing = [t for t in model.skin_tiles if t not in outputs.get(e, {})]
+        if missing:
+            raise ValueError(f"outputs lack expression {e!r} tiles {missing}")
+    try:
+        maps = tension_maps(model, neutral, exprs, params, int(size), pad=pad)
+    except ValueError as exc:  # e.g. zero-length edges in the registered neutral
+        raise InputError(str(exc), neutral_mesh) from exc
+    summary = {"expressions": list(exprs), "tiles": list(model.skin_tiles), "size": int(size)}
+    with staged_writes() as stage:
+        for e, tiles in maps.items():  # one file per expression and tile
+            for t, img in tiles.items():
+                write_image(stage(outputs[e][t]), img)
+            cmax = max(float(img[..., 0].max()) for img in tiles.values())
+            xmax = max(float(img[..., 1].max()) for img in tiles.values())
+            summary[e] = {"max_compression": cmax, "max_expansion": xmax}
+            progress(f"{e}: max compression {cmax:.3f}, max expansion {xmax:.3f}")
+    progress(f"wrote tension maps of {len(maps)} expressions at {size} px")
+    return summary
+
+
+# ------------------------------------------------------------------ previews
+def panel(image, size: int, kind: str = "rgb", scale: float | None = None) -> np.ndarray:
+    """A linear RGB preview panel ``(size, size, 3)`` of one texture.
+
+    kind ``rgb``: shown as is; ``signed``: grey 0.5 at zero, ``+-scale`` at white/black
+    (``scale`` default max |value|); ``tension``: (H, W, 2) compression red, expansion green.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    if kind == "tension":
+        img = tension_preview(img[..., 0], img[..., 1])
+    elif kind == "signed":
+        s = scale if scale else max(float(np.abs(img).max()), 1e-12)
+        img = srgb_to_linear(np.clip(0.5 + 0.5 * img[..., :1] / s, 0.0, 1.0))
+    if img.shape[2] == 1:
+        img = np.repeat(img, 3, axis=2)
+    return cv2.resize(img[..., :3], (size, size), interpolation=cv2.INTER_AREA)
+
+
+def _label(img, text):
+    img = np.ascontiguousarray(img)
+    cv2.putText(img, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (1.0, 1.0, 1.0), 1, cv2.LINE_AA)
+    return img
+
+
+def grid(rows) -> np.ndarray:
+    """Stack rows of labelled ``(S, S, 3)`` panels ``[(label, panel), ...]``, padded black."""
+    strips = [np.concatenate([_label(p, t) for t, p in row], axis=1) for row in rows if row]
+    width = max(s.shape[1] for s in strips)
+    strips = [np.pad(s, ((0, 0), (0, width - s.shape[1]), (0, 0))) for s in strips]
+    return np.concatenate(strips, axis=0)
+
+
+def _tiles_side_by_side(images: dict, size: int, kind: str, scale=None) -> np.ndarray:
+    parts = [panel(images[t], size, kind, scale) for t in sorted(images)]
+    return cv2.resize(np.concatenate(parts, axis=1), (size, size), interpolation=cv2.INTER_AREA)
+
+
+# ------------------------------------------------------------------ aggregation
+def _require(mapping: dict, key, what: str):
+    if key not in mapping:
+        raise InputError(f"no {what} given for {key!r}")
+    return mapping[key]
+
+
+def run_aggregate(
+    tension_maps: dict,
+    expr_albedo: dict,
+    expr_displacement: dict,
+    neutral_albedo: dict,
+    neutral_displacement: dict,
+    outputs: dict,
+    manifest,
+    preview,
+    *,
+    temperature: float,
+    identity: str | None = None,
+    tension_params: dict | None = None,
+    block_rows: int = DEFAULT_BLOCK_ROWS,
+    threads: int = 1,
+    preview_size: int = 256,
+    checksums: bool = True,
+    progress=print,
+) -> dict:
+    """Aggregate one identity's cleaned expression textures into its four wrinkle maps.
+
+    Parameters
+    ----------
+    tension_maps : dict of expr -> dict of tile -> path
+        ``results/tension_maps/{identity}/{expr}.{tile}.exr`` (2 channels).
+    expr_albedo, expr_displacement : dict of expr -> dict of tile -> path
+        ``results/textures_clean/{identity}/{expr}/{albedo,displacement}.{tile}.exr``.
+    neutral_albedo, neutral_displacement : dict of tile -> path
+        The clean neutral, ``<scans>/{identity}/neutral/clean_{albedo,displacement}.{tile}.exr``.
+        Its tiles are the tiles aggregated; its size is the size every input must have.
+    outputs : dict of map name -> dict of tile -> path
+        The four :data:`MAP_NAMES` (see :func:`wrinkle_map_paths`).
+    manifest, preview : path
+        ``manifest.json`` and ``preview.png``.
+    temperature : float
+        Softmax temperature T (:mod:`stages.wrinkles.aggregate`).
+    identity : str, optional
+        Recorded in the manifest.
+    tension_params : dict, optional
+        The tension parameters the maps were made with (recorded only).
+    block_rows, threads : int
+        Row-block size and worker threads (memory and speed only; results do not change).
+    preview_size : int
+        Edge of each preview panel.
+    checksums : bool
+        Record sha256 of every input and output in the manifest.
+    progress : callable
+
+    Returns
+    -------
+    dict
+        The manifest.
+
+    Raises
+    ------
+    InputError
+        A missing, unreadable, wrongly sized or shaped, or NaN input, naming the file; no output
+        is replaced then.
+    """
+    progress = _progress(progress)
+    temperature = check_temperature(temperature)
+    params = TensionParams.from_dict(tension_params).as_dict()
+    expressions = list(tension_maps)
+    if not expressions:
+        raise InputError("no expressions to aggregate (an identity without expression scans "
+                         "gets its wrinkle maps by grafting)")  # fmt: skip
+    tiles = sorted(neutral_albedo)
+    inputs = {}
+    for t in tiles:  # check every header before any work (fail fast, name the file)
+        size = image_header(_require(neutral_albedo, t, "neutral albedo tile"))[:2]
+        groups = [
+            ([neutral_albedo[t]], 3),
+            ([_require(neutral_displacement, t, "neutral displacement tile")], 1),
+            ([_require(_require(tension_maps, e, "tension maps"), t, f"{e} tension map tile")
+              for e in expressions], 2),
+            ([_require(_require(expr_albedo, e, "albedo texture"), t, f"{e} albedo tile")
+              for e in expressions], 3),
+            ([_require(_require(expr_displacement, e, "displacement texture"), t,
+                       f"{e} displacement tile") for e in expressions], 1),
+        ]  # fmt: skip
+        for paths, channels in groups:
+            for p in paths:
+                h, w, c = image_header(p)
+                if c != channels:
+                    raise InputError(f"expected {channels} channels, found {c}", p)
+                if (h, w) != size:
+                    raise InputError(
+                        f"size {h}x{w} differs from the neutral albedo's {size[0]}x{size[1]} "
+                        f"({neutral_albedo[t]})",
+                        p,
+                    )
+                inputs[os.fspath(p)] = None
+        for m in MAP_NAMES:
+            _require(_require(outputs, m, "output"), t, f"{m} output tile")
+    step = {}
+    tension_small = {e: {} for e in expressions}
+    maps_small = {m: {} for m in MAP_NAMES}
+    written = {}
+    with staged_writes() as stage:
+        for t in tiles:  # a handful of UDIM tiles, one after another
+            size = image_header(neutral_albedo[t])[:2]
+            progress(f"tile {t}: {len(expressions)} expressions, {size[0]}x{size[1]} px")
+            f = step[t] = max(1, size[0] // preview_size)
+            small = [np.empty((len(expressions), 0, len(range(0, size[1], f)), 2), np.float32)]
+
+            def on_block(r0, r1, block, f=f, small=small):
+                first = (-r0) % f
+                small.append(block[:, first : r1 - r0 : f, ::f])
+
+            with contextlib.ExitStack() as stack:
+                tens = stack.enter_context(
+                    ImageStack([tension_maps[e][t] for e in expressions], 2, size)
+                )
+                alb = stack.enter_context(
+                    ImageStack([expr_albedo[e][t] for e in expressions], 3, size)
+                )
+                disp = stack.enter_context(
+                    ImageStack([expr_displacement[e][t] for e in expressions], 1, size)
+                )
+                n_alb = stack.enter_context(ImageStack([neutral_albedo[t]], 3, size))
+                n_disp = stack.enter_context(ImageStack([neutral_displacement[t]], 1, size))
+                (ca, ea), (cd, ed) = aggregate_rows(
+                    tens,
+                    [alb, disp],
+                    [n_alb, n_disp],
+                    temperature,
+                    block_rows=block_rows,
+                    threads=threads,
+                    on_block=on_block,
+                    progress=progress,
+                )
+            sm = np.concatenate(small, axis=1)
+            for j, e in enumerate(expressions):
+                tension_small[e][t] = sm[j]
+            for m, img in zip(MAP_NAMES, (ca, cd, ea, ed), strict=True):
+                tmp = stage(outputs[m][t])
+                write_image(tmp, img)
+                written[outputs[m][t]] = tmp
+                maps_small[m][t] = img[::f, ::f]
+            del ca, cd, ea, ed
+        doc = {
+            "identity": identity,
+            "source": "scans",
+            "expressions": expressions,
+            "tiles": tiles,
+            "texture_size": int(size[0]),
+            "temperature": temperature,
+            "formula": FORMULA,
+            "tension_params": params,
+            "outputs": {
+                m: {str(t): os.path.basename(outputs[m][t]) for t in tiles} for m in MAP_NAMES
+            },
+        }
+        if checksums:
+            progress(f"checksums of {len(inputs)} inputs")
+            doc["inputs"] = {p: sha256(p) for p in inputs}
+            doc["output_sha256"] = {os.path.basename(p): sha256(tmp) for p, tmp in written.items()}
+        # preview: the paper's wrinkle-map figure (tension maps, then the four maps)
+        ps = preview_size
+        neutral_disp_scale = None
+        disp_all = [maps_small[m][t] for m in MAP_NAMES if "displacement" in m for t in tiles]
+        neutral_disp_scale = max(float(np.abs(d).max()) for d in disp_all) or 1.0
+        rows = [
+            [(e, _tiles_side_by_side(tension_small[e], ps, "tension")) for e in expressions],
+            [
+                (m.replace("_", " "), _tiles_side_by_side(
+                    maps_small[m], ps, "rgb" if "albedo" in m else "signed", neutral_disp_scale))
+                for m in MAP_NAMES
+            ],
+        ]  # fmt: skip
+        write_preview_png(stage(preview), grid(rows))
+        write_text(stage(manifest), json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    progress(f"wrote {len(MAP_NAMES) * len(tiles)} wrinkle maps, {manifest}, {preview}")
+    return doc

@@ -1,0 +1,87 @@
+rule coarse_mask:
+    input:
+        model="results/model/face_model.npz",
+        code=stage_modules("mesh", "facemodel", "clean", "uvraster", "imageio", "atlas"),
+    output:
+        per_tile("results/masks/coarse.{tile}.png"),
+    log:
+        "logs/coarse_mask/coarse.log",
+    benchmark:
+        "benchmarks/coarse_mask/coarse.tsv"
+    params:
+        size=TEXTURE_SIZE,
+        feather_px=config["clean"]["coarse_feather_px"],
+        regions=config["clean"]["coarse_regions"],
+        user_mask=config["clean"]["coarse_user_mask"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    script:
+        "../scripts/coarse_mask.py"
+
+
+rule fine_mask:
+    input:
+        clean_albedo=clean_neutral("albedo"),
+        clean_displacement=clean_neutral("displacement"),
+        raw_albedo=per_tile("results/textures/{identity}/neutral/albedo.{tile}.exr"),
+        raw_displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
+        coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
+        coarse=per_tile("results/masks/coarse.{tile}.png"),
+        code=stage_modules("clean", "imageio"),
+    output:
+        masks=per_tile("results/masks/{identity}/fine.{tile}.png"),
+        preview="results/masks/{identity}/fine_preview.png",
+    log:
+        "logs/fine_mask/{identity}.log",
+    benchmark:
+        "benchmarks/fine_mask/{identity}.tsv"
+    params:
+        clean_albedo=clean_albedo_paths,
+        clean_displacement=clean_displacement_paths,
+        clean=config["clean"]["params"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    script:
+        "../scripts/fine_mask.py"
+
+
+rule clean_textures:
+    input:
+        albedo=per_tile("results/textures/{identity}/{expression}/albedo.{tile}.exr"),
+        displacement=per_tile("results/textures/{identity}/{expression}/displacement.{tile}.exr"),
+        coverage=per_tile("results/textures/{identity}/{expression}/coverage.{tile}.png"),
+        clean_albedo=clean_neutral("albedo"),
+        clean_displacement=clean_neutral("displacement"),
+        coarse=per_tile("results/masks/coarse.{tile}.png"),
+        fine=per_tile("results/masks/{identity}/fine.{tile}.png"),
+        code=stage_modules("clean", "imageio"),
+    output:
+        albedo=per_tile("results/textures_clean/{identity}/{expression}/albedo.{tile}.exr"),
+        displacement=per_tile(
+            "results/textures_clean/{identity}/{expression}/displacement.{tile}.exr"
+        ),
+        preview="results/textures_clean/{identity}/{expression}/preview.png",
+    log:
+        "logs/clean_textures/{identity}/{expression}.log",
+    benchmark:
+        "benchmarks/clean_textures/{identity}/{expression}.tsv"
+    params:
+        clean_albedo=clean_albedo_paths,
+        clean_displacement=clean_displacement_paths,
+        clean=config["clean"]["params"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    script:
+        "../scripts/clean_textures.py"

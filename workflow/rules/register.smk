@@ -1,0 +1,29 @@
+rule register_scan:
+    input:
+        model="results/model/face_model.npz",
+        scan=scan_input,
+        neutral=neutral_registration,
+        code=stage_modules("mesh", "facemodel", "register", "uvraster", "imageio", "atlas"),
+    output:
+        npz="results/registered/{identity}/{expression}.npz",
+        report="results/registered/{identity}/{expression}.json",
+        preview="results/registered/{identity}/{expression}.png",
+        albedo=per_tile("results/textures/{identity}/{expression}/albedo.{tile}.exr"),
+        displacement=per_tile("results/textures/{identity}/{expression}/displacement.{tile}.exr"),
+        coverage=per_tile("results/textures/{identity}/{expression}/coverage.{tile}.png"),
+    log:
+        "logs/register_scan/{identity}/{expression}.log",
+    benchmark:
+        "benchmarks/register_scan/{identity}/{expression}.tsv"
+    params:
+        scan_dir=scan_dir,
+        texture_size=TEXTURE_SIZE,
+        params=config["registration"]["params"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/register_scan.py"

@@ -1,0 +1,24 @@
+"""Snakemake adapter: an identity's fine mask from its neutral scan (stages.clean.run_fine_mask)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
+
+from stages.clean import run_fine_mask  # noqa: E402
+from stages.logs import stage_run  # noqa: E402
+
+sm = snakemake  # noqa: F821
+with stage_run(sm.log[0]) as progress:
+    run_fine_mask(
+        sm.params.clean_albedo,
+        sm.params.clean_displacement,
+        list(sm.input.raw_albedo),
+        list(sm.input.raw_displacement),
+        list(sm.input.coarse),
+        list(sm.output.masks),
+        params=sm.params.clean,
+        preview_png=sm.output.preview,
+        coverage=list(sm.input.coverage),
+        progress=progress,
+    )
