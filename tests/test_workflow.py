@@ -182,3 +182,19 @@ def test_same_outputs_at_any_core_count(tmp_path):
         )
     assert len(digests[0]) > 20
     assert digests[0] == digests[1]
+
+
+def planned_outputs(output: str) -> list:
+    """The ``output:`` lines of the jobs a dry run plans."""
+    return [line.split("output:", 1)[1].strip() for line in output.splitlines() if "output:" in line]
+
+
+def test_forcerun_one_identity_reruns_only_that_identity(workdir):
+    targets = ["results/scans/id000", "results/scans/id001"]
+    snakemake(workdir, *targets, "--configfile", "config/test.yaml")
+    proc = snakemake(
+        workdir, *targets, "-n", "--configfile", "config/test.yaml", "--forcerun", targets[0]
+    )
+    out = proc.stdout + proc.stderr
+    assert planned_jobs(out)["simulate_scans"] == 1
+    assert planned_outputs(out) == ["results/scans/id000"]
