@@ -1,0 +1,96 @@
+"""The demo DAG end to end on tiny data, checked against the simulator's truth."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT
+
+COPY = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
+CONFIG = """\
+atlas:
+  preview_size: 128
+scans:
+  identities: 2
+  expression_identities: 1
+  expressions: [surprise, smile]
+  texture_size: 256
+"""
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    work = tmp_path_factory.mktemp("pipeline")
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(src, work / name)
+    (work / "config" / "tiny.yaml").write_text(CONFIG)
+    targets = [
+        "results/textures_clean/id000/surprise/preview.png",
+        "results/textures_clean/id000/smile/preview.png",
+        "results/registered/id001/neutral.npz",
+    ]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--cores",
+        "2",
+        *targets,
+        "--configfile",
+        "config/tiny.yaml",
+    ]
+    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return work
+
+
+def test_registered_meshes_match_the_truth(pipeline):
+    from stages.facemodel import load
+    from stages.simulate import load_truth
+
+    model = load(pipeline / "results/model/face_model.npz")
+    face = model.regions["face"]
+    diag = np.linalg.norm(np.ptp(model.template[face], axis=0))
+    for identity, scan in [("id000", "neutral"), ("id000", "surprise"), ("id001", "neutral")]:
+        reg = np.load(pipeline / f"results/registered/{identity}/{scan}.npz")["vertices"]
+        truth = load_truth(pipeline / f"results/scans/{identity}", scan)["vertices"]
+        err = np.linalg.norm(reg - truth, axis=1)[face] / diag
+        print(
+            f"{identity}/{scan}: median {100 * np.median(err):.3f}% p95 {100 * np.percentile(err, 95):.3f}%"
+        )
+        assert np.median(err) < 0.005 and np.percentile(err, 95) < 0.015, (identity, scan)
+
+
+def test_cleaned_textures_approach_the_truth(pipeline):
+    from stages.imageio import read_image
+
+    coarse = read_image(pipeline / "results/masks/coarse.1001.png")[..., 0] >= 0.5
+    for expr in ("surprise", "smile"):
+        truth = read_image(pipeline / f"results/scans/id000/truth/{expr}/albedo.1001.exr")
+        raw = read_image(pipeline / f"results/scans/id000/truth/{expr}/raw_albedo.1001.exr")
+        cleaned = read_image(pipeline / f"results/textures_clean/id000/{expr}/albedo.1001.exr")
+        baked = read_image(pipeline / f"results/textures/id000/{expr}/albedo.1001.exr")
+        cover = (
+            read_image(pipeline / f"results/textures/id000/{expr}/coverage.1001.png")[..., 0] > 0.5
+        )
+        region = coarse & cover
+
+        def psnr(a):
+            return 10 * np.log10(1.0 / np.mean((a[region] - truth[region]) ** 2))
+
+        print(
+            f"{expr}: PSNR raw(model UV) {psnr(raw):.1f} baked {psnr(baked):.1f} cleaned {psnr(cleaned):.1f} dB"
+        )
+        # registration + baking + cleanup recover the artefact-free expression texture
+        assert psnr(cleaned) > psnr(baked) + 3, expr
+        assert psnr(cleaned) > 30, expr
+        assert psnr(raw) < psnr(cleaned)
