@@ -13,6 +13,7 @@ include: "workflow/rules/atlas.smk"
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/register.smk"
 include: "workflow/rules/clean.smk"
+include: "workflow/rules/wrinkles.smk"
 
 
 rule all:

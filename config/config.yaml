@@ -7,14 +7,15 @@ model:
   resolution: 1
 
 tension:
-  strength: 1.0
+  # expression tension is a few percent: strength 8 maps typical compression (~0.12) to ~1
+  strength: 8.0
   bias: 0.0
   expansion_iterations: 0
   compression_iterations: 0
 
 atlas:
   preview_size: 512
-  preview_gain: 5.0
+  preview_gain: 1.0
 
 scans:
   source: demo            # simulate the scan library; or the folder of real scans
@@ -22,3 +23,9 @@ scans:
   expression_identities: 3
   expressions: [surprise, smile, frown, squint, blink]
   texture_size: 512
+
+wrinkles:
+  temperature: 0.05
+
+graft:
+  k: 1

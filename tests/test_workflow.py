@@ -186,7 +186,9 @@ def test_same_outputs_at_any_core_count(tmp_path):
 
 def planned_outputs(output: str) -> list:
     """The ``output:`` lines of the jobs a dry run plans."""
-    return [line.split("output:", 1)[1].strip() for line in output.splitlines() if "output:" in line]
+    return [
+        line.split("output:", 1)[1].strip() for line in output.splitlines() if "output:" in line
+    ]
 
 
 def test_forcerun_one_identity_reruns_only_that_identity(workdir):

@@ -16,7 +16,7 @@ Identities without expression scans get their maps by grafting (:mod:`stages.gra
 from __future__ import annotations
 
 from .aggregate import DEFAULT_BLOCK_ROWS, aggregate, aggregate_rows, softmax_weights
-from .maps import load_registered, tension_maps, vertex_weights
+from .maps import UVSampler, iter_tension_maps, load_registered, tension_maps, vertex_weights
 from .rows import ArrayRows, ImageStack, image_header
 from .run import (
     FORMULA,
@@ -42,6 +42,8 @@ __all__ = [
     "softmax_weights",
     "tension_map_paths",
     "tension_maps",
+    "iter_tension_maps",
+    "UVSampler",
     "vertex_weights",
     "wrinkle_map_paths",
 ]

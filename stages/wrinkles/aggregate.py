@@ -39,6 +39,7 @@ arrays or image files read scanline block by scanline block, :mod:`stages.wrinkl
 
 from __future__ import annotations
 
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -183,7 +184,7 @@ def aggregate_rows(
             if pool is None or len(parts) == 1:
                 _blend_rows(*args, slice(0, n), inv_t)
             else:
-                list(pool.map(lambda p: _blend_rows(*args, p, inv_t), parts))
+                list(pool.map(functools.partial(_blend_rows, *args, inv_t=inv_t), parts))
             if on_block is not None:
                 on_block(r0, r1, t_block)
             del t_block, tex_blocks, neu_blocks
@@ -241,7 +242,9 @@ def aggregate(
             f"and {expa.shape}"
         )
     if tex.ndim != 4 or tex.shape[:3] != comp.shape:
-        raise ValueError(f"expr_textures must be (X, S, S, C) = {comp.shape} + (C,), got {tex.shape}")
+        raise ValueError(
+            f"expr_textures must be (X, S, S, C) = {comp.shape} + (C,), got {tex.shape}"
+        )
     if neu.shape != tex.shape[1:]:
         raise ValueError(f"neutral_texture must be {tex.shape[1:]}, got {neu.shape}")
     tension = _StackedTension(comp, expa)

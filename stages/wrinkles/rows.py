@@ -10,6 +10,7 @@ each problem raised as one :class:`~stages.errors.InputError` naming the file.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import OpenImageIO as oiio
@@ -121,11 +122,13 @@ class ImageStack:
         Expected channel count of every file.
     size : (int, int), optional
         Expected ``(H, W)``; default the first file's size.
+    threads : int
+        Files read concurrently per block (OpenImageIO releases the GIL while decoding).
 
     Use as a context manager (or call :meth:`close`) to release the open files.
     """
 
-    def __init__(self, paths, channels: int, size=None):
+    def __init__(self, paths, channels: int, size=None, threads: int = 1):
         paths = [os.fspath(p) for p in paths]
         if not paths:
             raise ValueError("an image stack needs at least one file")
@@ -142,14 +145,25 @@ class ImageStack:
             self.close()
             raise
         self.shape = (len(paths), *self.size, channels)
+        self.pool = ThreadPoolExecutor(threads) if threads > 1 and len(paths) > 1 else None
 
     def rows(self, r0: int, r1: int) -> np.ndarray:
         out = np.empty((len(self.readers), r1 - r0, self.shape[2], self.shape[3]), np.float32)
-        for i, reader in enumerate(self.readers):  # one file per expression
-            out[i] = reader.rows(r0, r1)
+
+        def read(i):
+            out[i] = self.readers[i].rows(r0, r1)
+
+        if self.pool is None:
+            for i in range(len(self.readers)):  # one file per expression
+                read(i)
+        else:
+            list(self.pool.map(read, range(len(self.readers))))
         return out
 
     def close(self):
+        if getattr(self, "pool", None) is not None:
+            self.pool.shutdown()
+            self.pool = None
         for r in self.readers:
             r.close()
 

@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ from stages.tension import TensionParams
 from stages.uvraster import tension_preview
 
 from .aggregate import DEFAULT_BLOCK_ROWS, aggregate_rows, check_temperature
-from .maps import load_registered, tension_maps
+from .maps import iter_tension_maps, load_registered, vertex_weights
 from .rows import ImageStack, image_header
 
 __all__ = [
@@ -175,19 +176,23 @@ def run_tension_maps(
         if missing:
             raise ValueError(f"outputs lack expression {e!r} tiles {missing}")
     try:
-        maps = tension_maps(model, neutral, exprs, params, int(size), pad=pad)
+        vertex_weights(model, neutral, {e: exprs[e] for e in list(exprs)[:1]}, params)
     except ValueError as exc:  # e.g. zero-length edges in the registered neutral
         raise InputError(str(exc), neutral_mesh) from exc
     summary = {"expressions": list(exprs), "tiles": list(model.skin_tiles), "size": int(size)}
+    summary.update({e: {"max_compression": 0.0, "max_expansion": 0.0} for e in exprs})
     with staged_writes() as stage:
-        for e, tiles in maps.items():  # one file per expression and tile
-            for t, img in tiles.items():
-                write_image(stage(outputs[e][t]), img)
-            cmax = max(float(img[..., 0].max()) for img in tiles.values())
-            xmax = max(float(img[..., 1].max()) for img in tiles.values())
-            summary[e] = {"max_compression": cmax, "max_expansion": xmax}
-            progress(f"{e}: max compression {cmax:.3f}, max expansion {xmax:.3f}")
-    progress(f"wrote tension maps of {len(maps)} expressions at {size} px")
+        for e, t, img in iter_tension_maps(model, neutral, exprs, params, int(size), pad=pad):
+            write_image(stage(outputs[e][t]), img)  # one map held at a time
+            s = summary[e]
+            s["max_compression"] = max(s["max_compression"], float(img[..., 0].max()))
+            s["max_expansion"] = max(s["max_expansion"], float(img[..., 1].max()))
+    for e in exprs:
+        progress(
+            f"{e}: max compression {summary[e]['max_compression']:.3f}, "
+            f"max expansion {summary[e]['max_expansion']:.3f}"
+        )
+    progress(f"wrote tension maps of {len(exprs)} expressions at {size} px")
     return summary
 
 
@@ -331,7 +336,6 @@ def run_aggregate(
                 inputs[os.fspath(p)] = None
         for m in MAP_NAMES:
             _require(_require(outputs, m, "output"), t, f"{m} output tile")
-    step = {}
     tension_small = {e: {} for e in expressions}
     maps_small = {m: {} for m in MAP_NAMES}
     written = {}
@@ -339,22 +343,22 @@ def run_aggregate(
         for t in tiles:  # a handful of UDIM tiles, one after another
             size = image_header(neutral_albedo[t])[:2]
             progress(f"tile {t}: {len(expressions)} expressions, {size[0]}x{size[1]} px")
-            f = step[t] = max(1, size[0] // preview_size)
+            f = max(1, size[0] // preview_size)
             small = [np.empty((len(expressions), 0, len(range(0, size[1], f)), 2), np.float32)]
 
             def on_block(r0, r1, block, f=f, small=small):
                 first = (-r0) % f
-                small.append(block[:, first : r1 - r0 : f, ::f])
+                small.append(block[:, first : r1 - r0 : f, ::f].copy())  # not a view of the block
 
             with contextlib.ExitStack() as stack:
                 tens = stack.enter_context(
-                    ImageStack([tension_maps[e][t] for e in expressions], 2, size)
+                    ImageStack([tension_maps[e][t] for e in expressions], 2, size, threads)
                 )
                 alb = stack.enter_context(
-                    ImageStack([expr_albedo[e][t] for e in expressions], 3, size)
+                    ImageStack([expr_albedo[e][t] for e in expressions], 3, size, threads)
                 )
                 disp = stack.enter_context(
-                    ImageStack([expr_displacement[e][t] for e in expressions], 1, size)
+                    ImageStack([expr_displacement[e][t] for e in expressions], 1, size, threads)
                 )
                 n_alb = stack.enter_context(ImageStack([neutral_albedo[t]], 3, size))
                 n_disp = stack.enter_context(ImageStack([neutral_displacement[t]], 1, size))
@@ -371,11 +375,14 @@ def run_aggregate(
             sm = np.concatenate(small, axis=1)
             for j, e in enumerate(expressions):
                 tension_small[e][t] = sm[j]
+            jobs = []
             for m, img in zip(MAP_NAMES, (ca, cd, ea, ed), strict=True):
                 tmp = stage(outputs[m][t])
-                write_image(tmp, img)
+                jobs.append((tmp, img))
                 written[outputs[m][t]] = tmp
-                maps_small[m][t] = img[::f, ::f]
+                maps_small[m][t] = img[::f, ::f].copy()
+            with ThreadPoolExecutor(max(1, min(int(threads), 4))) as pool:  # encoders in parallel
+                list(pool.map(lambda job: write_image(*job), jobs))
             del ca, cd, ea, ed
         doc = {
             "identity": identity,
@@ -396,14 +403,13 @@ def run_aggregate(
             doc["output_sha256"] = {os.path.basename(p): sha256(tmp) for p, tmp in written.items()}
         # preview: the paper's wrinkle-map figure (tension maps, then the four maps)
         ps = preview_size
-        neutral_disp_scale = None
         disp_all = [maps_small[m][t] for m in MAP_NAMES if "displacement" in m for t in tiles]
-        neutral_disp_scale = max(float(np.abs(d).max()) for d in disp_all) or 1.0
+        disp_scale = max(float(np.abs(d).max()) for d in disp_all) or 1.0
         rows = [
             [(e, _tiles_side_by_side(tension_small[e], ps, "tension")) for e in expressions],
             [
                 (m.replace("_", " "), _tiles_side_by_side(
-                    maps_small[m], ps, "rgb" if "albedo" in m else "signed", neutral_disp_scale))
+                    maps_small[m], ps, "rgb" if "albedo" in m else "signed", disp_scale))
                 for m in MAP_NAMES
             ],
         ]  # fmt: skip

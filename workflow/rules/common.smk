@@ -1,5 +1,6 @@
 # Config validation, helpers and wildcard constraints shared by every rule file.
 import os
+import re
 import sys
 
 from snakemake.utils import validate
@@ -153,6 +154,65 @@ def cleaned_outputs():
     ]
 
 
+GRAFTED_IDENTITIES = [row["identity"] for row in IDENTITY_TABLE if not row["expressions"]]
+MAP_NAMES = ["compressed_albedo", "compressed_displacement", "expanded_albedo", "expanded_displacement"]
+
+
+def one_of(names):
+    """Wildcard regex matching exactly these names (nothing when empty)."""
+    return "|".join(re.escape(n) for n in names) if names else "(?!x)x"
+
+
+def expression_registrations(wildcards):
+    expressions = IDENTITY[wildcards.identity]["expressions"]
+    return [f"results/registered/{wildcards.identity}/{e}.npz" for e in expressions]
+
+
+def cleaned_textures(wildcards):
+    expressions = IDENTITY[wildcards.identity]["expressions"]
+    return [
+        f"results/textures_clean/{wildcards.identity}/{e}/{kind}.{tile}.exr"
+        for e in expressions
+        for kind in ("albedo", "displacement")
+        for tile in TILES
+    ]
+
+
+def identity_expressions(wildcards):
+    return list(IDENTITY[wildcards.identity]["expressions"])
+
+
+def candidate_neutrals(wildcards):
+    """Clean neutral albedos of the graft candidates (the identities with wrinkle maps)."""
+    if SIMULATED:
+        return [f"results/scans/{i}" for i in EXPRESSION_IDENTITIES]
+    return [
+        os.path.join(SCAN_ROOT, i, "neutral", f"clean_albedo.{tile}.exr")
+        for i in EXPRESSION_IDENTITIES
+        for tile in TILES
+    ]
+
+
+def graft_source(wildcards):
+    """The source identity chosen by the select_graft_source checkpoint."""
+    import json
+
+    with open(checkpoints.select_graft_source.get(identity=wildcards.identity).output[0]) as fh:
+        return json.load(fh)["source"]
+
+
+def graft_inputs(wildcards):
+    source = graft_source(wildcards)
+    maps = [f"results/wrinkles/{source}/{m}.{tile}.exr" for m in MAP_NAMES for tile in TILES]
+    return maps + [f"results/wrinkles/{source}/manifest.json"] + clean_neutral("albedo")(
+        type("W", (), {"identity": source})
+    )
+
+
+def wrinkle_outputs():
+    return expand("results/wrinkles/{identity}/manifest.json", identity=IDENTITIES)
+
+
 def scan_outputs():
     if not SIMULATED:
         return []
@@ -167,4 +227,5 @@ def all_outputs():
         *scan_outputs(),
         *registration_outputs(),
         *cleaned_outputs(),
+        *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
     ]

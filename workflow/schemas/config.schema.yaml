@@ -225,3 +225,54 @@ properties:
           min_component_area: {type: integer, minimum: 1, default: 1, description: "Drop 8-connected mask components smaller than this many texels; 1 keeps all."}
           dilation_px: {type: integer, minimum: 0, default: 0, description: "Safety margin grown around the fine mask (it can swallow wrinkles next to artefacts)."}
           feather_px: {type: number, minimum: 0, default: 2.0, description: "Width in texels of the soft blend outside replaced texels when cleaning."}
+  wrinkles:
+    type: object
+    description: >
+      Wrinkle maps (paper Sec. 3.2, Tension-Weighted Wrinkle Maps): per texel a softmax over an
+      identity's expressions and its neutral of the UV tension maps, combining the cleaned
+      expression textures into compressed and expanded albedo and displacement maps.
+    additionalProperties: false
+    default: {}
+    properties:
+      temperature:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.05
+        description: >
+          Softmax temperature T per texel over the expressions plus the neutral: expression j
+          gets weight proportional to c_j * exp(c_j / T), the neutral 1. Larger values blend
+          every expression that compresses (expands) a texel more evenly and keep more of the
+          neutral where tension is small (T to infinity: w_j = c_j / (1 + sum c)); smaller
+          values pick the single most compressed (expanded) expression (T to 0: hard maximum,
+          the neutral where no expression has tension).
+      pad:
+        type: integer
+        minimum: 0
+        default: 4
+        description: Rings of seam padding of the tension maps.
+      block_rows:
+        type: integer
+        minimum: 1
+        default: 64
+        description: Texel rows per aggregation block (memory against speed; results unchanged).
+      preview_size:
+        type: integer
+        minimum: 64
+        default: 256
+        description: Edge in texels of each panel of the wrinkle-map preview.
+  graft:
+    type: object
+    description: >
+      Grafting for identities without expression scans: target = its neutral + (source map -
+      source neutral), the source being the identity with wrinkle maps whose clean neutral
+      albedo is nearest by mean squared error over the coarse mask.
+    additionalProperties: false
+    default: {}
+    properties:
+      k:
+        type: integer
+        minimum: 1
+        default: 1
+        description: >
+          1 grafts from the nearest identity; k > 1 draws uniformly among the k nearest, seeded
+          by (seed, graft, target), for variety.

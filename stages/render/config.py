@@ -1,0 +1,205 @@
+"""Render configuration: defaults, validation and the Blender HDRI library.
+
+Every key of the ``render`` config section is listed in :data:`DEFAULTS`; an unknown key (a
+typo) or an out-of-range value raises one :class:`~stages.errors.InputError` naming it, before
+Blender renders anything.
+"""
+
+from __future__ import annotations
+
+import copy
+import glob
+import os
+
+from stages.errors import InputError
+
+#: Render variants of the paper's ablation: which wrinkle maps the blend uses.
+#: value: (albedo wrinkles on, displacement wrinkles on)
+VARIANTS = {
+    "base": (0.0, 0.0),
+    "albedo_only": (1.0, 0.0),
+    "displacement_only": (0.0, 1.0),
+    "full": (1.0, 1.0),
+}
+
+#: Segmentation classes written to ``*_seg.png`` (uint8 per pixel).
+SEGMENTATION_CLASSES = {
+    0: "background",
+    1: "skin",
+    2: "brows",
+    3: "eyes",
+    4: "lips",
+    5: "mouth interior",
+    6: "neck",
+    7: "hair/other",
+}
+
+#: Texture kinds of a textured identity: ``identity_textures[name][kind][tile] -> path``.
+TEXTURE_KINDS = (
+    "neutral_albedo",
+    "neutral_displacement",
+    "compressed_albedo",
+    "compressed_displacement",
+    "expanded_albedo",
+    "expanded_displacement",
+)
+
+DEFAULTS = {
+    "resolution": 256,  # int (square) or [width, height]
+    "samples": 16,
+    "denoise": True,
+    "threads": 0,  # 0: Blender's automatic thread count
+    "max_bounces": 4,
+    "displacement": {
+        "method": "adaptive",  # adaptive | fixed | bump | none
+        "dicing_rate": 1.0,  # pixels per micropolygon edge (adaptive)
+        "levels": 2,  # Catmull-Clark levels (fixed)
+        "scale": 1.0,  # multiplies the displacement maps (model units, cm)
+        # simple keeps the surface on the model's faces (exact landmark/depth truth);
+        # catmull_clark smooths coarse meshes but moves the surface off the control mesh
+        "subdivision": "simple",
+    },
+    "camera": {
+        "distance": [45.0, 60.0],  # model units (cm) from the face centre
+        "focal_length": [55.0, 85.0],  # mm
+        "sensor_width": 36.0,  # mm
+        "yaw": [-30.0, 30.0],  # degrees, around the head's up axis
+        "pitch": [-15.0, 15.0],
+    },
+    "head_pose": {"yaw": [-15.0, 15.0], "pitch": [-10.0, 10.0], "roll": [-8.0, 8.0]},
+    "identity_shape": {"std": 1.0, "clip": 3.0},
+    "expression": {
+        "max_shapes": 4,
+        "weight": [0.2, 1.0],
+        "blink_share": 0.15,
+        "wink_share": 0.1,
+        "squint_share": 0.1,
+        "neutral_share": 0.05,
+    },
+    "lighting": {"hdris": None, "strength": [0.6, 1.4], "rotation": [0.0, 360.0]},
+    "tension": {},
+    "skin": {"roughness": 0.45, "specular": 0.5},
+    "hidden_materials": ["M_EyeOcclusion", "M_EyeBlend"],
+    "contact_sheet_columns": 8,
+}
+
+
+def hdri_folder() -> str:
+    """Folder of Blender's CC0 world HDRIs inside the bpy module."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("bpy")
+    if spec is None or not spec.submodule_search_locations:
+        raise InputError("the bpy module is not installed; cannot find Blender's HDRIs")
+    base = list(spec.submodule_search_locations)[0]
+    hits = sorted(glob.glob(os.path.join(base, "*", "datafiles", "studiolights", "world")))
+    if not hits:
+        raise InputError("no studiolights/world folder inside the bpy module", base)
+    return hits[-1]
+
+
+def available_hdris() -> dict:
+    """Name (file stem) -> path of every HDRI Blender ships (``city``, ``forest``, ...)."""
+    folder = hdri_folder()
+    return {
+        os.path.splitext(os.path.basename(p))[0]: p
+        for p in sorted(glob.glob(os.path.join(folder, "*.exr")))
+    }
+
+
+def _merge(defaults: dict, values: dict, where: str) -> dict:
+    out = copy.deepcopy(defaults)
+    for key, value in (values or {}).items():
+        if key not in defaults:
+            raise InputError(f"unknown render config key {where}{key!r}; known: {sorted(defaults)}")
+        if isinstance(defaults[key], dict) and key != "tension":
+            if not isinstance(value, dict):
+                raise InputError(f"render config {where}{key} must be a mapping, got {value!r}")
+            out[key] = _merge(defaults[key], value, f"{where}{key}.")
+        else:
+            out[key] = value
+    return out
+
+
+def _range(cfg: dict, key: str, where: str, low=None) -> None:
+    value = cfg[key]
+    if not (isinstance(value, (list, tuple)) and len(value) == 2):
+        raise InputError(f"render config {where}{key} must be [min, max], got {value!r}")
+    a, b = (float(v) for v in value)
+    if a > b or (low is not None and a < low):
+        raise InputError(f"render config {where}{key} = {value!r} is not a valid range")
+    cfg[key] = [a, b]
+
+
+def resolve_config(config: dict | None) -> dict:
+    """Defaults merged with ``config``, validated.
+
+    Returns
+    -------
+    dict
+        Full config; ``resolution`` becomes ``[width, height]`` and ``lighting.hdris`` the
+        list of HDRI names in use.
+
+    Raises
+    ------
+    InputError
+        Unknown key, resolution <= 0, samples <= 0, a bad range, an unknown HDRI name or an
+        unknown displacement method.
+    """
+    cfg = _merge(DEFAULTS, config or {}, "")
+    res = cfg["resolution"]
+    res = [res, res] if isinstance(res, (int, float)) else list(res)
+    if len(res) != 2 or any(int(r) != r or int(r) <= 0 for r in res):
+        raise InputError(f"render config resolution must be positive, got {cfg['resolution']!r}")
+    cfg["resolution"] = [int(r) for r in res]
+    if int(cfg["samples"]) <= 0:
+        raise InputError(f"render config samples must be positive, got {cfg['samples']!r}")
+    if int(cfg["threads"]) < 0:
+        raise InputError(f"render config threads must be >= 0, got {cfg['threads']!r}")
+    method = cfg["displacement"]["method"]
+    if method not in ("adaptive", "fixed", "bump", "none"):
+        raise InputError(
+            f"render config displacement.method {method!r} is not adaptive, fixed, bump or none"
+        )
+    if cfg["displacement"]["subdivision"] not in ("simple", "catmull_clark"):
+        raise InputError(
+            "render config displacement.subdivision must be simple or catmull_clark, got "
+            f"{cfg['displacement']['subdivision']!r}"
+        )
+    if float(cfg["displacement"]["dicing_rate"]) <= 0:
+        raise InputError("render config displacement.dicing_rate must be positive")
+    for key in ("distance", "focal_length"):
+        _range(cfg["camera"], key, "camera.", low=1e-6)
+    for key in ("yaw", "pitch"):
+        _range(cfg["camera"], key, "camera.")
+    for key in ("yaw", "pitch", "roll"):
+        _range(cfg["head_pose"], key, "head_pose.")
+    _range(cfg["expression"], "weight", "expression.", low=0.0)
+    _range(cfg["lighting"], "strength", "lighting.", low=0.0)
+    _range(cfg["lighting"], "rotation", "lighting.")
+    shares = [float(cfg["expression"][k]) for k in ("blink_share", "wink_share", "squint_share")]
+    shares.append(float(cfg["expression"]["neutral_share"]))
+    if min(shares) < 0 or sum(shares) > 1:
+        raise InputError(f"render config expression shares must be >= 0 and sum <= 1: {shares}")
+    known = available_hdris()
+    hdris = cfg["lighting"]["hdris"]
+    hdris = list(known) if not hdris else [str(h) for h in hdris]
+    unknown = [h for h in hdris if h not in known]
+    if unknown:
+        raise InputError(
+            f"unknown HDRI {unknown[0]!r} in render config lighting.hdris; Blender ships: "
+            + ", ".join(known)
+        )
+    cfg["lighting"]["hdris"] = hdris
+    return cfg
+
+
+def check_variants(variants) -> list:
+    """Variant names in order; an unknown name raises :class:`InputError`."""
+    variants = [variants] if isinstance(variants, str) else list(variants)
+    if not variants:
+        raise InputError("no render variants given; known: " + ", ".join(VARIANTS))
+    for v in variants:
+        if v not in VARIANTS:
+            raise InputError(f"unknown render variant {v!r}; known: " + ", ".join(VARIANTS))
+    return variants

@@ -1,0 +1,481 @@
+"""Render one shard: validation, the per-image loop, ground truth and the shard's outputs.
+
+Output layout (one folder per variant and shard, written atomically)::
+
+    <out_dir>/<variant>/<shard>/
+        000123.png               RGB render, 8-bit sRGB
+        000123_depth.exr         (H, W) float: camera-space depth z (cm); 0 = background
+        000123_normal.exr        (H, W, 3) half: unit normals in OpenCV camera space
+                                 (x right, y down, z forward; facing the camera = negative z);
+                                 0 = background
+        000123_seg.png           (H, W) uint8 classes (manifest.json "classes")
+        000123_landmarks.json    68 landmarks and eyelid polylines: pixel (x, y), depth,
+                                 visibility; camera intrinsics K and world_to_camera
+        000123_weights.npz       per-vertex compression / expansion (V,) and their image
+                                 (H, W, 2) as rendered (an AOV of the interpolated weights)
+        metadata.csv             one row per image: every sampled parameter
+        contact_sheet.png        thumbnails of the shard's renders
+        manifest.json            classes, conventions, variant, config, model
+
+Image indices of shard ``k`` are ``k * images_per_shard + (0 .. images_per_shard - 1)``; every
+draw depends on ``(seed, index)`` only, so outputs do not depend on how many shards run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import time
+
+import numpy as np
+
+from stages.errors import InputError
+from stages.render.config import (
+    SEGMENTATION_CLASSES,
+    TEXTURE_KINDS,
+    VARIANTS,
+    available_hdris,
+    check_variants,
+    resolve_config,
+)
+from stages.render.sampling import image_geometry, project, sample_params
+
+EYELIDS = ("upper_L", "lower_L", "upper_R", "lower_R")
+
+
+# ---------------------------------------------------------------------------- validation
+def _expand_textures(identity: str, maps, tiles) -> dict:
+    """``kind -> {tile: path}`` from a mapping by tile or a ``<UDIM>`` path pattern."""
+    out = {}
+    for kind in TEXTURE_KINDS:
+        if kind not in maps:
+            raise InputError(
+                f"textures of identity {identity!r} lack {kind!r}; need: {', '.join(TEXTURE_KINDS)}"
+            )
+        value = maps[kind]
+        if isinstance(value, (str, os.PathLike)):
+            value = {t: os.fspath(value).replace("<UDIM>", str(t)) for t in tiles}
+        by_tile = {int(t): os.fspath(p) for t, p in dict(value).items()}
+        missing = [t for t in tiles if t not in by_tile]
+        if missing:
+            raise InputError(
+                f"textures of identity {identity!r}: {kind} has no file for UDIM tile(s) {missing}"
+            )
+        out[kind] = {t: by_tile[t] for t in tiles}
+    return out
+
+
+def _header(path: str):
+    import OpenImageIO as oiio
+
+    if not os.path.isfile(path):
+        raise InputError("texture file does not exist", path)
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"cannot open texture: {oiio.geterror()}", path)
+    spec = inp.spec()
+    inp.close()
+    return spec.width, spec.height, spec.nchannels
+
+
+def check_textures(identity_textures: dict, tiles) -> dict:
+    """Validate every texture file (exists, readable, channels, same size per tile).
+
+    Returns
+    -------
+    dict identity -> kind -> tile -> path
+    """
+    if not identity_textures:
+        raise InputError("no textured identities given (identity_textures is empty)")
+    out = {}
+    for identity, maps in identity_textures.items():
+        maps = _expand_textures(str(identity), maps, tiles)
+        for t in tiles:
+            sizes = {}
+            for kind in TEXTURE_KINDS:
+                path = maps[kind][t]
+                w, h, c = _header(path)
+                want = (1,) if kind.endswith("displacement") else (3, 4)
+                if c not in want:
+                    raise InputError(
+                        f"{kind} texture must have {' or '.join(map(str, want))} channel(s), "
+                        f"found {c}",
+                        path,
+                    )
+                sizes[path] = (w, h)
+            if len(set(sizes.values())) > 1:
+                first = next(iter(sizes.values()))
+                bad = next(p for p, s in sizes.items() if s != first)
+                raise InputError(
+                    f"texture size {sizes[bad]} differs from {first} of the other maps of "
+                    f"identity {identity!r} in tile {t}",
+                    bad,
+                )
+        out[str(identity)] = maps
+    return out
+
+
+# ---------------------------------------------------------------------------- geometry
+def face_classes(model, faces_keep: np.ndarray) -> np.ndarray:
+    """(F_kept,) segmentation class of every kept face from the model's vertex regions."""
+    from stages.render.blender_styles import other_material_style
+
+    f = model.faces
+    corner_face = np.repeat(np.arange(len(f)), f.sizes)
+
+    def share(region):
+        m = model.regions[region][f.indices].astype(np.float64)
+        return np.bincount(corner_face, weights=m, minlength=len(f)) / f.sizes
+
+    classes = np.full(len(f), 7, np.int64)
+    face_like = np.maximum(share("face"), share("hockey")) >= 0.5
+    classes[face_like] = 1
+    classes[share("neck") >= 0.5] = 6
+    classes[share("brows") >= 0.5] = 2
+    classes[share("lips") >= 0.5] = 4
+    skin = np.isin(np.asarray(model.materials), model.skin_materials)
+    for k, name in enumerate(model.materials):
+        if not skin[k]:
+            classes[model.face_materials == k] = other_material_style(name)[2]
+    return classes[faces_keep]
+
+
+def _kept_topology(model, hidden):
+    """Faces without hidden materials: (keep (F,) bool, indices, offsets, corner uvs)."""
+    hidden_idx = [k for k, n in enumerate(model.materials) if n in set(hidden)]
+    keep = ~np.isin(model.face_materials, hidden_idx)
+    sizes = model.faces.sizes
+    corner_keep = np.repeat(keep, sizes)
+    indices = model.faces.indices[corner_keep]
+    offsets = np.concatenate([[0], np.cumsum(sizes[keep])])
+    uvs = model.uvs[model.uv_faces.indices[corner_keep]]
+    return keep, indices, offsets, uvs
+
+
+def image_truth(model, world_vertices, w2c, K, visible_fn, camera_position):
+    """Projected landmarks and eyelids with depth and visibility (for one image)."""
+    lm = world_vertices[model.landmarks]
+    uv, z, _ = project(lm, w2c, K)
+    vis = visible_fn(lm, camera_position)
+    truth = {
+        "landmarks": uv.round(4).tolist(),
+        "landmarks_depth": z.round(5).tolist(),
+        "landmarks_visible": vis.astype(bool).tolist(),
+        "eyelids": {},
+    }
+    for name in EYELIDS:
+        pts = world_vertices[model.eyelids[name]]
+        e_uv, e_z, _ = project(pts, w2c, K)
+        truth["eyelids"][name] = {
+            "points": e_uv.round(4).tolist(),
+            "depth": e_z.round(5).tolist(),
+            "visible": visible_fn(pts, camera_position).astype(bool).tolist(),
+        }
+    truth["K"] = K.tolist()
+    truth["world_to_camera"] = w2c.tolist()
+    return truth
+
+
+def camera_normals(normal_world: np.ndarray, w2c: np.ndarray) -> np.ndarray:
+    """(H, W, 3) world normals -> unit OpenCV camera-space normals (0 where no surface)."""
+    n = normal_world @ w2c[:3, :3].T
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(norm > 1e-6, n / np.maximum(norm, 1e-6), 0.0).astype(np.float32)
+
+
+def segmentation(onehot: np.ndarray) -> np.ndarray:
+    """(H, W, 9) class coverage -> (H, W) uint8 class (0 where nothing covers the pixel)."""
+    cls = onehot.argmax(axis=-1)
+    return np.where(onehot.sum(axis=-1) >= 0.5, cls, 0).astype(np.uint8)
+
+
+def contact_sheet(images: list, columns: int, thumb: int = 128) -> np.ndarray:
+    """Grid of (H, W, 3) uint8 thumbnails."""
+    import cv2
+
+    if not images:
+        return np.zeros((thumb, thumb, 3), np.uint8)
+    h, w = images[0].shape[:2]
+    s = min(1.0, thumb / max(h, w))
+    th, tw = max(1, round(h * s)), max(1, round(w * s))
+    tiles = [cv2.resize(im, (tw, th), interpolation=cv2.INTER_AREA) for im in images]
+    cols = max(1, min(int(columns), len(tiles)))
+    rows = -(-len(tiles) // cols)
+    sheet = np.zeros((rows * th, cols * tw, 3), np.uint8)
+    for k, t in enumerate(tiles):  # one paste per image
+        r, c = divmod(k, cols)
+        sheet[r * th : (r + 1) * th, c * tw : (c + 1) * tw] = t
+    return sheet
+
+
+# ---------------------------------------------------------------------------- staging
+def _stage_udim(maps: dict, folder: str) -> dict:
+    """Symlink (or copy) one identity's maps as ``<kind>.<tile>.exr``; kind -> first tile path."""
+    os.makedirs(folder, exist_ok=True)
+    out = {}
+    for kind, by_tile in maps.items():
+        for t, path in by_tile.items():
+            dst = os.path.join(folder, f"{kind}.{t}.exr")
+            if not os.path.lexists(dst):
+                try:
+                    os.symlink(os.path.abspath(path), dst)
+                except OSError:
+                    shutil.copyfile(path, dst)
+        out[kind] = os.path.join(folder, f"{kind}.{min(by_tile)}.exr")
+    return out
+
+
+def _replace_dir(tmp: str, final: str) -> None:
+    old = None
+    if os.path.exists(final):
+        old = f"{final}.old-{os.getpid()}"
+        os.replace(final, old)
+    os.replace(tmp, final)
+    if old:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------- entry point
+def render_shard(
+    model_path,
+    identity_textures: dict,
+    out_dir,
+    *,
+    shard: int,
+    n_shards: int,
+    images_per_shard: int,
+    variants=("base", "albedo_only", "displacement_only", "full"),
+    seed: int = 0,
+    config: dict | None = None,
+    model=None,
+    progress=print,
+) -> dict:
+    """Render shard ``shard`` of ``n_shards`` for every variant.
+
+    Parameters
+    ----------
+    model_path : path
+        ``face_model.npz`` (:func:`stages.facemodel.load`).
+    identity_textures : dict
+        identity -> kind -> (tile -> path, or a path with ``<UDIM>``), kinds
+        :data:`~stages.render.config.TEXTURE_KINDS`.
+    out_dir : path
+        ``results/renders``; writes ``<out_dir>/<variant>/<shard>/``.
+    shard, n_shards, images_per_shard : int
+    variants : sequence of str
+        Subset of ``base``, ``albedo_only``, ``displacement_only``, ``full``.
+    seed : int
+    config : dict
+        The ``render`` config section (:data:`~stages.render.config.DEFAULTS`).
+    model : FaceModel, optional
+        Already loaded model (skips reading ``model_path``; tests).
+    progress : callable
+
+    Returns
+    -------
+    dict
+        ``dirs`` (variant -> folder), ``seconds`` (per image and variant), ``setup_seconds``,
+        ``indices``.
+
+    Raises
+    ------
+    InputError
+        Before anything renders: unknown variant, bad config (resolution <= 0, unknown HDRI,
+        unknown key), bad shard numbers, missing or malformed texture, a model without UVs.
+    """
+    t_start = time.perf_counter()
+    variants = check_variants(variants)
+    cfg = resolve_config(config)
+    for name, value in (("n_shards", n_shards), ("images_per_shard", images_per_shard)):
+        if int(value) != value or int(value) < (1 if name == "n_shards" else 0):
+            raise InputError(f"render {name} must be a positive integer, got {value!r}")
+    if not (0 <= int(shard) < int(n_shards)):
+        raise InputError(f"render shard {shard!r} is outside 0..{int(n_shards) - 1}")
+    if model is None:
+        from stages.facemodel import load
+
+        model = load(model_path)
+    if len(model.uvs) == 0 or len(model.uv_faces.indices) == 0:
+        raise InputError("face model has no UVs; textures cannot be mapped", model_path)
+    tiles = model.skin_tiles
+    textures = check_textures(identity_textures, tiles)
+    pool = sorted(textures)
+    hdri_paths = available_hdris()
+
+    from stages.render import blender  # bpy loads here: validation passed
+    from stages.tension import TensionParams, VertexGraph, tension_weights
+
+    tparams = TensionParams.from_dict(cfg["tension"])
+    graph = VertexGraph(model.edges, model.n_vertices)
+    keep, indices, offsets, corner_uvs = _kept_topology(model, cfg["hidden_materials"])
+    face_mats = model.face_materials[keep]
+    mats = [
+        (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
+        for n in model.materials
+    ]
+    out_dir = os.fspath(out_dir)
+    shard_name = str(int(shard))
+    tmp_dirs = {}
+    for v in variants:
+        parent = os.path.join(out_dir, v)
+        os.makedirs(parent, exist_ok=True)
+        tmp_dirs[v] = os.path.join(parent, f".{shard_name}.partial-{os.getpid()}")
+        shutil.rmtree(tmp_dirs[v], ignore_errors=True)
+        os.makedirs(tmp_dirs[v])
+    stage = os.path.join(out_dir, f".textures-{shard_name}-{os.getpid()}")
+    scene = None
+    try:
+        scene = blender.Scene(
+            (indices, offsets),
+            corner_uvs,
+            model.n_vertices,
+            face_mats,
+            mats,
+            face_classes(model, keep),
+            cfg,
+        )
+        setup = time.perf_counter() - t_start
+        progress(f"render shard {shard_name}: scene built in {setup:.2f} s ({model.name} model)")
+        result = _render_images(
+            model,
+            cfg,
+            scene,
+            textures,
+            pool,
+            hdri_paths,
+            tparams,
+            graph,
+            tension_weights,
+            variants,
+            tmp_dirs,
+            stage,
+            int(shard),
+            int(images_per_shard),
+            int(seed),
+            progress,
+        )
+        for v in variants:
+            _replace_dir(tmp_dirs[v], os.path.join(out_dir, v, shard_name))
+    finally:
+        if scene is not None:
+            scene.close()
+        shutil.rmtree(stage, ignore_errors=True)
+        for d in tmp_dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+    result["setup_seconds"] = setup
+    result["dirs"] = {v: os.path.join(out_dir, v, shard_name) for v in variants}
+    return result
+
+
+def _render_images(
+    model,
+    cfg,
+    scene,
+    textures,
+    pool,
+    hdri_paths,
+    tparams,
+    graph,
+    tension_weights,
+    variants,
+    tmp_dirs,
+    stage,
+    shard,
+    n_images,
+    seed,
+    progress,
+):
+    import pandas as pd
+
+    from stages.imageio import linear_to_srgb, write_image
+    from stages.io import write_text
+
+    rows = {v: [] for v in variants}
+    sheets = {v: [] for v in variants}
+    seconds = []
+    current_identity = None
+    indices = [shard * n_images + k for k in range(n_images)]
+    for k, index in enumerate(indices):  # per-image loop
+        p = sample_params(model, pool, index, seed, cfg)
+        g = image_geometry(model, p, cfg)
+        _, comp, expa = tension_weights(g["rest"], g["deformed"][None], model.edges, tparams, graph)
+        comp, expa = np.ascontiguousarray(comp[0]), np.ascontiguousarray(expa[0])
+        world, cam_m, w2c, K = g["world"], g["camera_matrix"], g["world_to_camera"], g["K"]
+        if p["identity"] != current_identity:
+            scene.release_images()
+            udim = _stage_udim(textures[p["identity"]], os.path.join(stage, p["identity"]))
+            scene.set_textures(udim)
+            current_identity = p["identity"]
+        scene.set_mesh(world, comp, expa)
+        scene.set_camera(cam_m, p["focal_length"])
+        scene.set_world(hdri_paths[p["hdri"]], p["hdri_rotation"], p["hdri_strength"])
+        scene.set_seed(p["render_seed"])
+        truth = image_truth(model, world, w2c, K, scene.visible, cam_m[:3, 3])
+        stem = f"{index:06d}"
+        row = _metadata_row(model, p, truth)
+        for v in variants:
+            t0 = time.perf_counter()
+            scene.set_variant(*VARIANTS[v])
+            out = scene.render()
+            d = tmp_dirs[v]
+            rgb = (linear_to_srgb(np.clip(out["rgb"], 0.0, 1.0)) * 255 + 0.5).astype(np.uint8)
+            write_image(os.path.join(d, f"{stem}.png"), rgb / 255.0)
+            depth = np.where(out["depth"] < 1e9, out["depth"], 0.0)
+            write_image(os.path.join(d, f"{stem}_depth.exr"), depth, dtype="float")
+            write_image(os.path.join(d, f"{stem}_normal.exr"), camera_normals(out["normal"], w2c))
+            write_image(os.path.join(d, f"{stem}_seg.png"), segmentation(out["seg"]) / 255.0)
+            write_text(os.path.join(d, f"{stem}_landmarks.json"), json.dumps(truth))
+            with open(os.path.join(d, f"{stem}_weights.npz"), "wb") as fh:
+                np.savez_compressed(
+                    fh,
+                    compression=comp.astype(np.float32),
+                    expansion=expa.astype(np.float32),
+                    image=out["weights"].astype(np.float16),
+                )
+            rows[v].append({"variant": v, "image": f"{stem}.png", **row})
+            sheets[v].append(rgb)
+            dt = time.perf_counter() - t0
+            seconds.append(dt)
+            progress(
+                f"render shard {shard}: image {k + 1}/{n_images} (index {index}, {v}, "
+                f"{p['identity']}, {p['expression_kind']}) {dt:.2f} s"
+            )
+    for v in variants:
+        d = tmp_dirs[v]
+        table = pd.DataFrame(rows[v])
+        with contextlib.ExitStack():
+            table.to_csv(os.path.join(d, "metadata.csv"), index=False)
+        write_image(
+            os.path.join(d, "contact_sheet.png"),
+            contact_sheet(sheets[v], cfg["contact_sheet_columns"]) / 255.0,
+        )
+        manifest = {
+            "variant": v,
+            "shard": shard,
+            "indices": indices,
+            "seed": seed,
+            "model": model.name,
+            "classes": {str(k): n for k, n in SEGMENTATION_CLASSES.items()},
+            "camera_convention": "OpenCV: x right, y down, z forward; pixel (0,0) is the "
+            "top-left corner of the top-left pixel",
+            "depth": "camera-space z in model units (cm); 0 = background",
+            "config": cfg,
+        }
+        write_text(os.path.join(d, "manifest.json"), json.dumps(manifest, indent=1))
+    return {"seconds": seconds, "indices": indices}
+
+
+def _metadata_row(model, p: dict, truth: dict) -> dict:
+    row = {
+        k: v
+        for k, v in p.items()
+        if k not in ("identity_coeffs", "expression") and not isinstance(v, np.ndarray)
+    }
+    row["landmarks_visible"] = int(np.sum(truth["landmarks_visible"]))
+    for name, a in zip(model.identity_names, p["identity_coeffs"], strict=True):
+        row[f"id.{name}"] = float(a)
+    for name, w in zip(model.expression_names, p["expression"], strict=True):
+        row[f"expr.{name}"] = float(w)
+    return row

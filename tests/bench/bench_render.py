@@ -1,0 +1,108 @@
+"""Benchmark of render shards on the ICT-FaceKit model (prints figures; no timing asserts).
+
+256 px, 16 samples, OpenImageDenoise, true displacement (adaptive subdivision), 2 threads,
+variant ``full``. Reports seconds per image, the shard overhead (import + model load +
+validation + scene build) against a 50-image shard (extrapolated from the images measured)
+and the peak resident memory after every image.
+
+Run: ``.venv/bin/python tests/bench/bench_render.py [n_images] [texture_size]``
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import tempfile
+import time
+
+T0 = time.perf_counter()
+import stages.render as R  # noqa: E402 - the import is part of the measured overhead
+
+T_IMPORT = time.perf_counter() - T0
+
+import numpy as np  # noqa: E402
+
+from stages.imageio import write_image  # noqa: E402
+
+
+def maxrss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(n_images: int = 6, texture_size: int = 1024) -> None:
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from conftest import ict_root
+
+    from stages.facemodel.ict import load_ict
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_render-"))
+    model = load_ict(ict_root(), progress=lambda *_: None)
+    model_path = tmp / "face_model.npz"
+    model.save(model_path)
+    rng = np.random.default_rng(0)
+    tex = {}
+    for kind in R.TEXTURE_KINDS:
+        for t in model.skin_tiles:
+            c = 1 if kind.endswith("displacement") else 3
+            scale = 0.05 if c == 1 else 0.1
+            base = 0.0 if c == 1 else 0.5
+            a = base + scale * rng.standard_normal((texture_size, texture_size, c))
+            write_image(tmp / f"{kind}.{t}.exr", a.astype(np.float32))
+        tex[kind] = str(tmp / f"{kind}.<UDIM>.exr")
+    cfg = {"resolution": 256, "samples": 16, "denoise": True, "threads": 2}
+    rss = []
+
+    def progress(line: str) -> None:
+        if "image" in line:
+            rss.append(maxrss_mib())
+        print(line, flush=True)
+
+    rss_before = maxrss_mib()
+    t0 = time.perf_counter()
+    res = R.render_shard(
+        model_path,
+        {"idA": tex},
+        tmp / "renders",
+        shard=0,
+        n_shards=1,
+        images_per_shard=n_images,
+        variants=["full"],
+        seed=0,
+        config=cfg,
+        progress=progress,
+    )
+    total = time.perf_counter() - t0
+    sec = np.asarray(res["seconds"])
+    overhead = T_IMPORT + res["setup_seconds"]
+    steady = sec[1:].mean() if len(sec) > 1 else sec[0]
+    per_image_all = (total - res["setup_seconds"]) / n_images
+    print(
+        f"\nICT model, {model.n_vertices} vertices, 256 px, 16 samples, 2 threads, "
+        f"textures {texture_size}^2 x {len(model.skin_tiles)} tiles x 6 maps"
+    )
+    print(f"import stages.render (bpy): {T_IMPORT:.2f} s")
+    print(f"model load + validation + scene build: {res['setup_seconds']:.2f} s")
+    print(
+        f"render seconds per image (render + passes read back): first {sec[0]:.2f}, "
+        f"then mean {steady:.2f} (min {sec.min():.2f}, max {sec.max():.2f})"
+    )
+    print(f"per image incl. sampling, tension, ray casts and writes: {per_image_all:.2f} s")
+    est50 = overhead + sec[0] + 49 * per_image_all
+    print(
+        f"shard overhead {overhead:.2f} s = {100 * overhead / est50:.1f}% of a 50-image shard "
+        f"(extrapolated from {n_images} images: {est50:.0f} s)"
+    )
+    print(
+        f"ru_maxrss before shard {rss_before:.0f} MiB; after each image: "
+        + ", ".join(f"{r:.0f}" for r in rss)
+        + " MiB"
+    )
+    if len(rss) > 2:
+        print(f"ru_maxrss growth image 2 -> {len(rss)}: {rss[-1] - rss[1]:.1f} MiB")
+
+
+if __name__ == "__main__":
+    args = [int(a) for a in sys.argv[1:]]
+    main(*args)

@@ -1,0 +1,422 @@
+"""Render shards: geometry truth, blinks, variant pairing, normals, bad input (tiny renders)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+import stages.render as R
+from stages.errors import InputError
+from stages.facemodel.model import resample_polyline
+from stages.imageio import read_image, write_image
+from stages.render.sampling import image_geometry, vertex_normals
+
+ONLY_BLINKS = {"blink_share": 1.0, "wink_share": 0.0, "squint_share": 0.0, "neutral_share": 0.0}
+TINY = {
+    "resolution": 80,
+    "samples": 4,
+    "denoise": False,
+    "max_bounces": 2,
+    "displacement": {"dicing_rate": 2.0},
+    "tension": {"strength": 8.0},
+}
+
+
+def make_textures(folder, tiles, size=32, seed=0):
+    """Small synthetic maps: neutral skin + noise, compressed darker with furrows and sunken,
+    expanded lighter and raised. Returns ``kind -> <UDIM> path``."""
+    rng = np.random.default_rng(seed)
+    os.makedirs(folder, exist_ok=True)
+    skin = np.array([0.6, 0.42, 0.35], np.float32)
+    furrow = (np.sin(np.arange(size) * 1.3) > 0.3).astype(np.float32)[:, None, None]
+    out = {}
+    for t in tiles:
+        neutral = skin + rng.normal(0, 0.01, (size, size, 3)).astype(np.float32)
+        maps = {
+            "neutral_albedo": neutral,
+            "compressed_albedo": neutral * (0.25 + 0.2 * (1 - furrow)),
+            "expanded_albedo": np.minimum(neutral * 1.5, 1.0),
+            "neutral_displacement": np.zeros((size, size, 1), np.float32),
+            "compressed_displacement": np.full((size, size, 1), -0.08, np.float32) * furrow,
+            "expanded_displacement": np.full((size, size, 1), 0.04, np.float32),
+        }
+        for kind, a in maps.items():
+            write_image(os.path.join(folder, f"{kind}.{t}.exr"), a.astype(np.float32))
+    for kind in R.TEXTURE_KINDS:
+        out[kind] = os.path.join(folder, f"{kind}.<UDIM>.exr")
+    return out
+
+
+def load_shard(folder):
+    import pandas as pd
+
+    meta = pd.read_csv(os.path.join(folder, "metadata.csv"))
+    images = {}
+    for idx in meta["index"]:
+        s = os.path.join(folder, f"{idx:06d}")
+        with open(s + "_landmarks.json") as fh:
+            truth = json.load(fh)
+        w = np.load(s + "_weights.npz")
+        images[int(idx)] = {
+            "rgb": read_image(s + ".png"),
+            "depth": read_image(s + "_depth.exr")[..., 0],
+            "normal": read_image(s + "_normal.exr"),
+            "seg": np.rint(read_image(s + "_seg.png")[..., 0] * 255).astype(int),
+            "truth": truth,
+            "weights_image": w["image"].astype(np.float32),
+            "compression": w["compression"],
+        }
+    return meta, images
+
+
+@pytest.fixture(scope="module")
+def demo_shard(demo_model, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("render_demo")
+    tex = make_textures(tmp / "tex", demo_model.skin_tiles)
+    cfg = dict(TINY, expression={"blink_share": 0.5, "neutral_share": 0.0})
+    res = R.render_shard(
+        None,
+        {"id000": tex},
+        tmp / "renders",
+        shard=1,
+        n_shards=3,
+        images_per_shard=3,
+        variants=["base", "full"],
+        seed=3,
+        config=cfg,
+        model=demo_model,
+        progress=lambda s: None,
+    )
+    return demo_model, R.resolve_config(cfg), tmp / "renders", res
+
+
+@pytest.fixture(scope="module")
+def ict_shard(ict_model, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("render_ict")
+    tex = make_textures(tmp / "tex", ict_model.skin_tiles)
+    cfg = dict(TINY, resolution=96, expression=ONLY_BLINKS)
+    cfg["camera"] = {"yaw": [-10.0, 10.0], "pitch": [-5.0, 5.0]}
+    res = R.render_shard(
+        None,
+        {"idA": tex},
+        tmp / "renders",
+        shard=0,
+        n_shards=1,
+        images_per_shard=2,
+        variants=["full"],
+        seed=1,
+        config=cfg,
+        model=ict_model,
+        progress=lambda s: None,
+    )
+    return ict_model, R.resolve_config(cfg), tmp / "renders", res
+
+
+def _geometry_check(model, cfg, folder):
+    meta, images = load_shard(folder)
+    checked = 0
+    for idx, im in images.items():
+        t = im["truth"]
+        uv = np.asarray(t["landmarks"])
+        vis = np.asarray(t["landmarks_visible"])
+        z = np.asarray(t["landmarks_depth"])
+        H, W = im["depth"].shape
+        ij = np.floor(uv).astype(int)
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < W) & (ij[:, 1] >= 0) & (ij[:, 1] < H)
+        sel = vis & inside
+        assert sel.sum() >= 30, f"image {idx}: only {sel.sum()} visible landmarks"
+        rendered = im["depth"][ij[sel, 1], ij[sel, 0]]
+        err = np.abs(rendered - z[sel])
+        assert np.median(err) < 0.2, (idx, np.sort(err))
+        # landmarks on the silhouette or the lips' edge straddle a depth step: accept the best
+        # match in the pixel's 3x3 neighbourhood (the projection is still checked to ~1 px)
+        padded = np.pad(im["depth"], 1)
+        ring = np.stack(
+            [
+                padded[ij[sel, 1] + 1 + dy, ij[sel, 0] + 1 + dx]
+                for dy in (-1, 0, 1)
+                for dx in (-1, 0, 1)
+            ]
+        )
+        best = np.abs(ring - z[sel]).min(axis=0)
+        # the jaw contour (0-16) lies on the silhouette at grazing angles (depth changes by
+        # over 1 cm per pixel there): a looser bound
+        contour = np.flatnonzero(sel) < 17
+        assert np.mean(best[~contour] < 0.5) >= 0.95, (idx, np.sort(best[~contour])[-10:])
+        assert np.mean(best[contour] < 2.0) >= 0.8, (idx, np.sort(best[contour]))
+        checked += 1
+    return checked
+
+
+def test_landmarks_land_on_rendered_face(demo_shard):
+    model, cfg, out, _ = demo_shard
+    assert _geometry_check(model, cfg, out / "full" / "1") == 3
+
+
+def test_shard_layout_and_indices(demo_shard):
+    model, cfg, out, res = demo_shard
+    assert res["indices"] == [3, 4, 5]
+    for v in ("base", "full"):
+        d = out / v / "1"
+        names = set(os.listdir(d))
+        assert {"metadata.csv", "contact_sheet.png", "manifest.json"} <= names
+        assert not [n for n in os.listdir(out / v) if n.startswith(".")]
+        for i in (3, 4, 5):
+            for suffix in (
+                ".png",
+                "_depth.exr",
+                "_normal.exr",
+                "_seg.png",
+                "_landmarks.json",
+                "_weights.npz",
+            ):
+                assert f"{i:06d}{suffix}" in names
+    meta, _ = load_shard(out / "full" / "1")
+    assert list(meta["index"]) == [3, 4, 5]
+    # the same (seed, index) gives the same parameters whatever the shard layout
+    p = R.sample_params(model, ["id000"], 4, 3, cfg)
+    row = meta[meta["index"] == 4].iloc[0]
+    assert row["hdri"] == p["hdri"] and np.isclose(row["camera_yaw"], p["camera_yaw"])
+    assert np.isclose(row["expr.jawOpen"], p["expression"][model.expression_index("jawOpen")])
+
+
+def test_sampling_is_deterministic_and_varied(demo_model):
+    cfg = R.resolve_config({})
+    a = R.sample_params(demo_model, ["x", "y"], 17, 5, cfg)
+    b = R.sample_params(demo_model, ["x", "y"], 17, 5, cfg)
+    c = R.sample_params(demo_model, ["x", "y"], 18, 5, cfg)
+    assert np.array_equal(a["expression"], b["expression"]) and a["hdri"] == b["hdri"]
+    assert not np.array_equal(a["identity_coeffs"], c["identity_coeffs"])
+    cfg_blink = R.resolve_config({"expression": ONLY_BLINKS})
+    kinds = {
+        R.sample_params(demo_model, ["x"], i, 0, cfg_blink)["expression_kind"] for i in range(5)
+    }
+    assert kinds == {"blink"}
+    lo, hi = cfg["camera"]["focal_length"]
+    f = [R.sample_params(demo_model, ["x"], i, 0, cfg)["focal_length"] for i in range(20)]
+    assert lo <= min(f) < max(f) <= hi
+
+
+def _aperture_2d(truth, side):
+    up = resample_polyline(np.asarray(truth["eyelids"][f"upper_{side}"]["points"]), 9)
+    lo = resample_polyline(np.asarray(truth["eyelids"][f"lower_{side}"]["points"]), 9)
+    return np.linalg.norm(up - lo, axis=-1).mean()
+
+
+def _interocular(truth):
+    lm = np.asarray(truth["landmarks"])
+    return np.linalg.norm(lm[36] - lm[45])
+
+
+def test_blink_closes_projected_eyelids(demo_shard):
+    model, cfg, out, _ = demo_shard
+    meta, images = load_shard(out / "full" / "1")
+    blink = meta[(meta["expr.eyeBlink_L"] == 1) & (meta["expr.eyeBlink_R"] == 1)]
+    other = meta[(meta["expr.eyeBlink_L"] == 0) & (meta["expr.eyeBlink_R"] == 0)]
+    assert len(blink) and len(other), "the fixture shard must hold a blink and an open image"
+    for idx in blink["index"]:
+        t = images[int(idx)]["truth"]
+        for side in "LR":
+            assert _aperture_2d(t, side) < 0.01 * _interocular(t)
+    t = images[int(other["index"].iloc[0])]["truth"]
+    assert _aperture_2d(t, "L") > 0.04 * _interocular(t)
+
+
+def test_variants_differ_only_where_weights_are_positive(demo_shard):
+    import cv2
+
+    model, cfg, out, _ = demo_shard
+    _, base = load_shard(out / "base" / "1")
+    _, full = load_shard(out / "full" / "1")
+    total_inside = 0
+    for idx in base:
+        b, f = base[idx], full[idx]
+        assert np.array_equal(b["truth"]["landmarks"], f["truth"]["landmarks"])
+        w = f["weights_image"].sum(-1)
+        mask = cv2.dilate((w > 0.02).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        diff = np.abs(b["rgb"] - f["rgb"]).max(-1)
+        outside = diff[~mask]
+        assert np.mean(outside > 0.08) < 0.01, np.sort(outside)[-20:]
+        depth_diff = np.abs(b["depth"] - f["depth"])
+        assert depth_diff[~mask].max() < 0.01  # true displacement moves only wrinkled areas
+        strong = w > 0.3
+        if strong.sum() >= 5:
+            assert diff[strong].mean() > 0.05
+            assert depth_diff[strong].mean() > 0.01
+            total_inside += 1
+    assert total_inside >= 1, "no image had wrinkle weights large enough to test"
+
+
+def test_normals_match_mesh(demo_shard):
+    model, cfg, out, _ = demo_shard
+    meta, images = load_shard(out / "base" / "1")
+    tris = model.faces.triangulate()
+    rng = np.random.default_rng(0)
+    for idx, im in images.items():
+        p = R.sample_params(model, ["id000"], idx, 3, cfg)
+        g = image_geometry(model, p, cfg)
+        assert np.allclose(
+            R.project(g["world"][model.landmarks], g["world_to_camera"], g["K"])[0],
+            im["truth"]["landmarks"],
+            atol=1e-3,
+        )
+        n_world = vertex_normals(g["world"], tris)
+        verts = rng.choice(np.flatnonzero(model.regions["face"]), 400, replace=False)
+        uv, z, _ = R.project(g["world"][verts], g["world_to_camera"], g["K"])
+        ij = np.floor(uv).astype(int)
+        H, W = im["depth"].shape
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < W) & (ij[:, 1] >= 0) & (ij[:, 1] < H)
+        ij, z, verts = ij[ok], z[ok], verts[ok]
+        front = np.abs(im["depth"][ij[:, 1], ij[:, 0]] - z) < 0.1
+        assert front.sum() > 50
+        n_cam = n_world[verts[front]] @ g["world_to_camera"][:3, :3].T
+        rendered = im["normal"][ij[front, 1], ij[front, 0]]
+        cos = np.sum(n_cam * rendered, -1) / np.linalg.norm(rendered, axis=-1)
+        angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        assert np.median(angle) < 8, np.median(angle)
+        assert np.percentile(angle, 90) < 25
+        assert np.all(rendered[:, 2] < 0.3)  # visible surfaces face the camera (-z)
+
+
+def test_segmentation_classes(demo_shard):
+    model, cfg, out, _ = demo_shard
+    _, images = load_shard(out / "full" / "1")
+    for im in images.values():
+        classes = set(np.unique(im["seg"]))
+        assert classes <= set(R.SEGMENTATION_CLASSES)
+        assert {0, 1, 4} <= classes  # background, skin, lips
+        assert (
+            np.all((im["seg"] == 0) == (im["depth"] == 0))
+            or np.mean((im["seg"] == 0) != (im["depth"] == 0)) < 0.01
+        )
+
+
+def test_ict_geometry_blink_and_eyes(ict_shard):
+    model, cfg, out, _ = ict_shard
+    d = out / "full" / "0"
+    assert _geometry_check(model, cfg, d) == 2
+    meta, images = load_shard(d)
+    for idx, im in images.items():
+        t = im["truth"]
+        assert meta.loc[meta["index"] == idx, "expr.eyeBlink_L"].iloc[0] == 1
+        for side in "LR":
+            assert _aperture_2d(t, side) < 0.03 * _interocular(t)  # ICT lids keep a margin
+            pts = np.concatenate(
+                [t["eyelids"][f"upper_{side}"]["points"], t["eyelids"][f"lower_{side}"]["points"]]
+            )
+            (x0, y0), (x1, y1) = np.floor(pts.min(0)).astype(int), np.ceil(pts.max(0)).astype(int)
+            box = im["seg"][max(y0, 0) : y1 + 1, max(x0, 0) : x1 + 1]
+            assert np.mean(box == 3) < 0.05, np.mean(box == 3)
+        assert {1, 7} <= set(np.unique(im["seg"]))
+
+
+def test_ict_open_eyes_show_eyes(ict_model, tmp_path):
+    tex = make_textures(tmp_path / "tex", ict_model.skin_tiles, size=16)
+    cfg = dict(
+        TINY,
+        resolution=64,
+        expression={
+            "neutral_share": 1.0,
+            "blink_share": 0.0,
+            "wink_share": 0.0,
+            "squint_share": 0.0,
+        },
+    )
+    cfg["camera"] = {"yaw": [0.0, 0.0], "pitch": [0.0, 0.0]}
+    cfg["head_pose"] = {"yaw": [0.0, 0.0], "pitch": [0.0, 0.0], "roll": [0.0, 0.0]}
+    R.render_shard(
+        None,
+        {"idA": tex},
+        tmp_path / "r",
+        shard=0,
+        n_shards=1,
+        images_per_shard=1,
+        variants=["base"],
+        seed=0,
+        config=cfg,
+        model=ict_model,
+        progress=lambda s: None,
+    )
+    _, images = load_shard(tmp_path / "r" / "base" / "0")
+    seg = images[0]["seg"]
+    assert (seg == 3).sum() >= 10  # sclera/iris visible when the eyes are open
+    assert (seg == 5).sum() >= 0
+
+
+# ------------------------------------------------------------------------------ bad input
+@pytest.fixture(scope="module")
+def good_textures(demo_model, tmp_path_factory):
+    return make_textures(tmp_path_factory.mktemp("tex"), demo_model.skin_tiles, size=8)
+
+
+def _bad(demo_model, tmp_path, textures, match, **kw):
+    args = dict(
+        shard=0,
+        n_shards=1,
+        images_per_shard=1,
+        variants=["base"],
+        seed=0,
+        config=TINY,
+        model=demo_model,
+        progress=lambda s: None,
+    )
+    args.update(kw)
+    with pytest.raises(InputError, match=match):
+        R.render_shard(None, {"id000": textures}, tmp_path / "out", **args)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("*.png"))
+
+
+def test_missing_texture_file(demo_model, tmp_path, good_textures):
+    tex = dict(good_textures, compressed_albedo=str(tmp_path / "nope.<UDIM>.exr"))
+    _bad(demo_model, tmp_path, tex, r"nope\.1001\.exr: texture file does not exist")
+
+
+def test_texture_wrong_channels(demo_model, tmp_path, good_textures):
+    write_image(tmp_path / "disp.1001.exr", np.zeros((8, 8, 3), np.float32))
+    tex = dict(good_textures, neutral_displacement=str(tmp_path / "disp.<UDIM>.exr"))
+    _bad(demo_model, tmp_path, tex, "disp.1001.exr: neutral_displacement texture must have 1")
+
+
+def test_model_without_uvs(demo_model, tmp_path, good_textures):
+    from stages.mesh import Polygons
+
+    f = demo_model.faces
+    no_uv = dataclasses.replace(
+        demo_model,
+        uvs=np.zeros((0, 2)),
+        uv_faces=Polygons(np.zeros(0, np.int64), np.zeros(1, np.int64)),
+    )
+    _bad(no_uv, tmp_path, good_textures, "no UVs", model=no_uv)
+    assert f is demo_model.faces
+
+
+def test_unknown_hdri(demo_model, tmp_path, good_textures):
+    cfg = dict(TINY, lighting={"hdris": ["studio", "moonbase"]})
+    _bad(demo_model, tmp_path, good_textures, "unknown HDRI 'moonbase'", config=cfg)
+    assert {"studio", "forest", "city"} <= set(R.available_hdris())
+
+
+@pytest.mark.parametrize("res", [0, -4, [64, 0]])
+def test_bad_resolution(demo_model, tmp_path, good_textures, res):
+    _bad(demo_model, tmp_path, good_textures, "resolution", config=dict(TINY, resolution=res))
+
+
+def test_unknown_variant_and_config_key(demo_model, tmp_path, good_textures):
+    _bad(
+        demo_model,
+        tmp_path,
+        good_textures,
+        "unknown render variant 'wrinkly'",
+        variants=["base", "wrinkly"],
+    )
+    _bad(
+        demo_model,
+        tmp_path,
+        good_textures,
+        "unknown render config key 'sampels'",
+        config={"sampels": 4},
+    )

@@ -1,0 +1,40 @@
+"""Snakemake adapter: aggregate one identity's wrinkle maps (stages.wrinkles.run_aggregate)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
+
+from stages.logs import stage_run  # noqa: E402
+from stages.wrinkles import run_aggregate, tension_map_paths, wrinkle_map_paths  # noqa: E402
+
+sm = snakemake  # noqa: F821
+with stage_run(sm.log[0]) as progress:
+    identity = sm.wildcards.identity
+    expressions = list(sm.params.expressions)
+    tiles = sorted(sm.params.clean_albedo)
+    cleaned = {
+        kind: {
+            e: {t: f"results/textures_clean/{identity}/{e}/{kind}.{t}.exr" for t in tiles}
+            for e in expressions
+        }
+        for kind in ("albedo", "displacement")
+    }
+    wr = sm.params.wrinkles
+    run_aggregate(
+        tension_map_paths(sm.input.tension_maps, expressions, tiles),
+        cleaned["albedo"],
+        cleaned["displacement"],
+        sm.params.clean_albedo,
+        sm.params.clean_displacement,
+        wrinkle_map_paths(os.path.dirname(sm.output.manifest), tiles),
+        sm.output.manifest,
+        sm.output.preview,
+        temperature=wr["temperature"],
+        identity=identity,
+        tension_params=sm.params.tension,
+        block_rows=wr["block_rows"],
+        threads=sm.threads,
+        preview_size=wr["preview_size"],
+        progress=progress,
+    )

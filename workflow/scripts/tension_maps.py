@@ -1,0 +1,26 @@
+"""Snakemake adapter: UV tension maps of one identity's expressions (stages.wrinkles)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
+
+from stages.facemodel import load  # noqa: E402
+from stages.logs import stage_run  # noqa: E402
+from stages.wrinkles import run_tension_maps, tension_map_paths  # noqa: E402
+
+sm = snakemake  # noqa: F821
+with stage_run(sm.log[0]) as progress:
+    model = load(sm.input.model)
+    identity = sm.wildcards.identity
+    expressions = list(sm.params.expressions)
+    run_tension_maps(
+        model,
+        sm.input.neutral,
+        {e: f"results/registered/{identity}/{e}.npz" for e in expressions},
+        tension_map_paths(sm.output[0], expressions, model.skin_tiles),
+        tension_params=sm.params.tension,
+        reference_texture=sm.params.clean_albedo[model.skin_tiles[0]],
+        pad=sm.params.pad,
+        progress=progress,
+    )
