@@ -7,6 +7,10 @@ min_version("9.0")
 configfile: "config/config.yaml"
 
 
+scattergather:
+    render=config.get("render_shards", {}).get("count", 2),
+
+
 include: "workflow/rules/common.smk"
 include: "workflow/rules/facemodel.smk"
 include: "workflow/rules/atlas.smk"
@@ -14,6 +18,7 @@ include: "workflow/rules/simulate.smk"
 include: "workflow/rules/register.smk"
 include: "workflow/rules/clean.smk"
 include: "workflow/rules/wrinkles.smk"
+include: "workflow/rules/render.smk"
 
 
 rule all:

@@ -30,3 +30,12 @@ wrinkles:
 
 graft:
   k: 1
+
+render_shards:
+  count: 2                # or: snakemake --set-scatter render=N
+  images_per_shard: 4
+  variants: [base, albedo_only, displacement_only, full]
+
+render:
+  resolution: 192
+  samples: 12

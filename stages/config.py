@@ -134,3 +134,10 @@ def check_config(config: dict) -> None:
     except InputError as exc:
         raise InputError(f"config registration.params: {exc}") from None
     CleanParams.from_dict(config["clean"]["params"])
+    if config["render_shards"]["enabled"]:
+        from stages.render.config import resolve_config
+
+        try:
+            resolve_config(config["render"])
+        except InputError as exc:
+            raise InputError(f"config render: {exc}") from None

@@ -84,7 +84,7 @@ def test_cleaned_textures_approach_the_truth(pipeline):
         )
         region = coarse & cover
 
-        def psnr(a):
+        def psnr(a, truth=truth, region=region):
             return 10 * np.log10(1.0 / np.mean((a[region] - truth[region]) ** 2))
 
         print(

@@ -250,6 +250,7 @@ def render_shard(
     seed: int = 0,
     config: dict | None = None,
     model=None,
+    shard_name: str | None = None,
     progress=print,
 ) -> dict:
     """Render shard ``shard`` of ``n_shards`` for every variant.
@@ -264,6 +265,10 @@ def render_shard(
     out_dir : path
         ``results/renders``; writes ``<out_dir>/<variant>/<shard>/``.
     shard, n_shards, images_per_shard : int
+        Shard ``shard`` (0-based) renders image indices ``shard * images_per_shard + i``.
+    shard_name : str, optional
+        Folder name of the shard (default ``str(shard)``; Snakemake's scatter items are
+        named ``1-of-4`` and so on).
     variants : sequence of str
         Subset of ``base``, ``albedo_only``, ``displacement_only``, ``full``.
     seed : int
@@ -316,7 +321,7 @@ def render_shard(
         for n in model.materials
     ]
     out_dir = os.fspath(out_dir)
-    shard_name = str(int(shard))
+    shard_name = str(int(shard)) if shard_name is None else str(shard_name)
     tmp_dirs = {}
     for v in variants:
         parent = os.path.join(out_dir, v)

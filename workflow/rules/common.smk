@@ -213,6 +213,25 @@ def wrinkle_outputs():
     return expand("results/wrinkles/{identity}/manifest.json", identity=IDENTITIES)
 
 
+VARIANTS = list(config["render_shards"]["variants"])
+
+
+def render_textures(wildcards):
+    """Every textured identity's clean neutral and wrinkle maps (the render pool)."""
+    files = []
+    for identity in IDENTITIES:
+        files += clean_neutral("albedo")(type("W", (), {"identity": identity}))
+        files += clean_neutral("displacement")(type("W", (), {"identity": identity}))
+        files += [f"results/wrinkles/{identity}/{m}.{tile}.exr" for m in MAP_NAMES for tile in TILES]
+    return sorted(set(files))
+
+
+def render_outputs():
+    if not (config["render_shards"]["enabled"] and EXPRESSION_IDENTITIES):
+        return []
+    return gather.render("results/renders/full/{scatteritem}")
+
+
 def scan_outputs():
     if not SIMULATED:
         return []
@@ -228,4 +247,5 @@ def all_outputs():
         *registration_outputs(),
         *cleaned_outputs(),
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
+        *render_outputs(),
     ]

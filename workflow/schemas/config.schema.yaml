@@ -276,3 +276,45 @@ properties:
         description: >
           1 grafts from the nearest identity; k > 1 draws uniformly among the k nearest, seeded
           by (seed, graft, target), for variety.
+  render_shards:
+    type: object
+    description: >
+      Render shards (Blender Cycles via bpy): how many shards and images, and which variants
+      of the paper's ablation are rendered. Every variant renders the same sampled faces at
+      the same image index, so variants are paired image for image.
+    additionalProperties: false
+    default: {}
+    properties:
+      enabled:
+        type: boolean
+        default: true
+        description: Render shards as part of `all` (false stops the DAG at the wrinkle maps).
+      count:
+        type: integer
+        minimum: 1
+        default: 2
+        description: >
+          Number of shards (Snakemake scatter count; `--set-scatter render=N` overrides it).
+          Image indices of shard k are k * images_per_shard + i, so an image does not depend
+          on how many shards run in parallel.
+      images_per_shard:
+        type: integer
+        minimum: 1
+        default: 4
+        description: Images per shard and variant.
+      variants:
+        type: array
+        items: {type: string, enum: [base, albedo_only, displacement_only, full]}
+        default: [base, albedo_only, displacement_only, full]
+        description: >
+          base uses the neutral textures only; albedo_only and displacement_only blend one of
+          the wrinkle maps by the image's tension; full blends both (the paper's method).
+  render:
+    type: object
+    default: {}
+    description: >
+      Scene and sampling settings passed to stages.render (see stages/render/config.py
+      DEFAULTS for every key: resolution, samples, denoise, threads, displacement method and
+      scale, camera distance/focal length/yaw/pitch ranges, head pose ranges, identity shape
+      spread, expression sampling with blink/wink/squint shares, HDRI names and strength,
+      skin roughness). Unknown keys are an error at load time.

@@ -1,0 +1,28 @@
+rule render_shard:
+    input:
+        model="results/model/face_model.npz",
+        textures=render_textures,
+        code=stage_modules("render", "tension", "facemodel", "mesh", "imageio"),
+    output:
+        [directory(f"results/renders/{variant}/{{scatteritem}}") for variant in VARIANTS],
+    log:
+        "logs/render_shard/{scatteritem}.log",
+    benchmark:
+        "benchmarks/render_shard/{scatteritem}.tsv"
+    params:
+        identities=IDENTITIES,
+        scan_root=SCAN_ROOT,
+        tiles=TILES,
+        variants=VARIANTS,
+        images_per_shard=config["render_shards"]["images_per_shard"],
+        seed=config["seed"],
+        render=config["render"],
+        tension=config["tension"],
+    conda:
+        "../../environment.yml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    script:
+        "../scripts/render_shard.py"
