@@ -3,11 +3,28 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+#: What a workflow copy needs: the DAG, the stage code, configs, resources, the conda env file.
+WORKFLOW_FILES = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
+
+
+def copy_workflow(dest: Path) -> Path:
+    """Copy the workflow into ``dest`` (created) so the real snakemake CLI can run there."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in WORKFLOW_FILES:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(src, dest / name)
+    return dest
 
 
 def ict_root() -> Path:

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import copy_workflow
 
-COPY = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
 CONFIG = """\
 atlas:
   preview_size: 128
@@ -25,13 +23,7 @@ scans:
 
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory):
-    work = tmp_path_factory.mktemp("pipeline")
-    for name in COPY:
-        src = ROOT / name
-        if src.is_dir():
-            shutil.copytree(src, work / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(src, work / name)
+    work = copy_workflow(tmp_path_factory.mktemp("pipeline"))
     (work / "config" / "tiny.yaml").write_text(CONFIG)
     targets = [
         "results/textures_clean/id000/surprise/preview.png",

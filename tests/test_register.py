@@ -28,6 +28,7 @@ from stages.register import (
     run_register,
     umeyama,
 )
+from stages.simulate.scan import subdivide
 from stages.tension import tension
 from stages.uvraster import pad_islands, rasterize, texel_centres
 
@@ -47,37 +48,6 @@ def displacement_fn(uv: np.ndarray) -> np.ndarray:
     """Analytic displacement (cm) of model UV points, (M, 2) -> (M,)."""
     u, v = uv[:, 0], uv[:, 1]
     return 0.02 * np.sin(2 * np.pi * 5 * u) * np.sin(2 * np.pi * 4 * v)
-
-
-def subdivide(vertices, tris, corner_uv):
-    """One 1-to-4 midpoint split of triangles with per-corner UVs."""
-    M = len(tris)
-    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
-    e.sort(axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    mid = len(vertices) + inv.reshape(-1)
-    m01, m12, m20 = mid[:M], mid[M : 2 * M], mid[2 * M :]
-    a, b, c = tris.T
-    verts = np.concatenate([vertices, 0.5 * (vertices[uniq[:, 0]] + vertices[uniq[:, 1]])])
-    new_t = np.concatenate(
-        [
-            np.stack([a, m01, m20], 1),
-            np.stack([m01, b, m12], 1),
-            np.stack([m20, m12, c], 1),
-            np.stack([m01, m12, m20], 1),
-        ]
-    )
-    ua, ub, uc = corner_uv[:, 0], corner_uv[:, 1], corner_uv[:, 2]
-    uab, ubc, uca = 0.5 * (ua + ub), 0.5 * (ub + uc), 0.5 * (uc + ua)
-    new_uv = np.concatenate(
-        [
-            np.stack([ua, uab, uca], 1),
-            np.stack([uab, ub, ubc], 1),
-            np.stack([uca, ubc, uc], 1),
-            np.stack([uab, ubc, uca], 1),
-        ]
-    )
-    return verts, new_t, new_uv
 
 
 def random_similarity(rng: np.random.Generator) -> dict:

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import copy_workflow
 
-COPY = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
 TEST_CONFIG = """\
 atlas:
   preview_size: 128
@@ -35,12 +33,7 @@ def snakemake(workdir: Path, *args, check=True):
 
 @pytest.fixture
 def workdir(tmp_path):
-    for name in COPY:
-        src = ROOT / name
-        if src.is_dir():
-            shutil.copytree(src, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-        elif src.exists():
-            shutil.copy2(src, tmp_path / name)
+    copy_workflow(tmp_path)
     (tmp_path / "config" / "test.yaml").write_text(TEST_CONFIG)
     return tmp_path
 
@@ -163,14 +156,7 @@ def test_same_outputs_at_any_core_count(tmp_path):
 
     digests = []
     for cores in ("1", "2"):
-        work = tmp_path / f"cores{cores}"
-        work.mkdir()
-        for name in COPY:
-            src = ROOT / name
-            if src.is_dir():
-                shutil.copytree(src, work / name, ignore=shutil.ignore_patterns("__pycache__"))
-            else:
-                shutil.copy2(src, work / name)
+        work = copy_workflow(tmp_path / f"cores{cores}")
         (work / "config" / "test.yaml").write_text(TEST_CONFIG)
         cmd = [sys.executable, "-m", "snakemake", "--cores", cores, "results/scans/id000",
                "results/scans/id001", "--configfile", "config/test.yaml"]  # fmt: skip
