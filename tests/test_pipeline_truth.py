@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -86,3 +87,68 @@ def test_cleaned_textures_approach_the_truth(pipeline):
         assert psnr(cleaned) > psnr(baked) + 3, expr
         assert psnr(cleaned) > 30, expr
         assert psnr(raw) < psnr(cleaned)
+
+
+@pytest.fixture(scope="module")
+def real_library(tmp_path_factory):
+    """A scan library on disk in the real-scan layout (no truth/), run up to the wrinkle maps."""
+    from stages.facemodel.demo import build_demo_model
+    from stages.simulate import DEFAULT_POSED_EXPRESSIONS, simulate_identity
+
+    root = tmp_path_factory.mktemp("library")
+    lib = root / "scans"
+    model = build_demo_model()
+    posed = {"smile": DEFAULT_POSED_EXPRESSIONS["smile"]}
+    for i, (name, expressions) in enumerate([("ann", posed), ("bob", posed), ("cy", {})]):
+        simulate_identity(
+            model, name, lib, seed=5, identity_index=i, expressions=expressions,
+            texture_size=128, progress=lambda *_: None,
+        )  # fmt: skip
+        shutil.rmtree(lib / name / "truth")  # a real library has no truth
+    work = copy_workflow(root / "work")
+    (work / "config" / "lib.yaml").write_text(
+        f"scans:\n  source: {lib}\n  texture_size: 128\nrender_shards:\n  enabled: false\n"
+        "atlas:\n  preview_size: 128\n"
+    )
+    targets = [f"results/wrinkles/{i}/manifest.json" for i in ("ann", "bob", "cy")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--cores",
+        "2",
+        *targets,
+        "--configfile",
+        "config/lib.yaml",
+    ]
+    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return work, lib, targets
+
+
+def test_changing_one_raw_scan_reruns_only_what_depends_on_it(real_library):
+    import json
+
+    from stages.imageio import read_image, write_image
+
+    work, lib, targets = real_library
+    source = json.loads((work / "results/graft/cy.json").read_text())["source"]
+    other = ({"ann", "bob"} - {source}).pop()
+    # change the content of the source identity's raw expression albedo
+    path = lib / source / "smile" / "albedo.exr"
+    write_image(path, read_image(path) * 0.9)
+    cmd = [sys.executable, "-m", "snakemake", "-n", "--cores", "2", *targets,
+           "--configfile", "config/lib.yaml"]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    outputs = " ".join(line for line in out.splitlines() if "output:" in line)
+    # that identity's registration of the scan, its cleanup and its wrinkle jobs ...
+    assert f"results/registered/{source}/smile.npz" in outputs
+    assert f"results/textures_clean/{source}/smile/" in outputs
+    assert f"results/wrinkles/{source}/manifest.json" in outputs
+    # ... and the grafted identity that uses it as source
+    assert "results/wrinkles/cy/manifest.json" in outputs
+    # nothing of the other identity, and no neutral registration
+    assert other not in outputs
+    assert f"results/registered/{source}/neutral.npz" not in outputs
