@@ -11,6 +11,7 @@ Run: ``.venv/bin/python tests/bench/bench_render.py [n_images] [texture_size]``
 from __future__ import annotations
 
 import resource
+import os
 import sys
 import tempfile
 import time
@@ -52,6 +53,11 @@ def main(n_images: int = 6, texture_size: int = 1024) -> None:
             write_image(tmp / f"{kind}.{t}.exr", a.astype(np.float32))
         tex[kind] = str(tmp / f"{kind}.<UDIM>.exr")
     cfg = {"resolution": 256, "samples": 16, "denoise": True, "threads": 2}
+    # optional overrides for experiments: BENCH_RENDER_DICING=2 BENCH_RENDER_DENOISE=0
+    if os.environ.get("BENCH_RENDER_DICING"):
+        cfg["displacement"] = {"dicing_rate": float(os.environ["BENCH_RENDER_DICING"])}
+    if os.environ.get("BENCH_RENDER_DENOISE"):
+        cfg["denoise"] = os.environ["BENCH_RENDER_DENOISE"] == "1"
     rss = []
 
     def progress(line: str) -> None:
