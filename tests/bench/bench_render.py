@@ -10,8 +10,8 @@ Run: ``.venv/bin/python tests/bench/bench_render.py [n_images] [texture_size]``
 
 from __future__ import annotations
 
-import resource
 import os
+import resource
 import sys
 import tempfile
 import time
