@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,6 +27,17 @@ def copy_workflow(dest: Path) -> Path:
         else:
             shutil.copy2(src, dest / name)
     return dest
+
+
+def run_snakemake(workdir: Path, *args, cores: str = "2", check: bool = True, timeout: int = 900):
+    """Run the real snakemake CLI in ``workdir``; fail with its output tail when it fails."""
+    cmd = [sys.executable, "-m", "snakemake", "--cores", str(cores), *args]
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(
+            f"{' '.join(cmd)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
+        )
+    return proc
 
 
 def ict_root() -> Path:

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from tests.conftest import copy_workflow
+from tests.conftest import copy_workflow, run_snakemake
 
 CONFIG = """\
 atlas:
@@ -31,18 +29,7 @@ def pipeline(tmp_path_factory):
         "results/textures_clean/id000/smile/preview.png",
         "results/registered/id001/neutral.npz",
     ]
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "--cores",
-        "2",
-        *targets,
-        "--configfile",
-        "config/tiny.yaml",
-    ]
-    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_snakemake(work, *targets, "--configfile", "config/tiny.yaml")
     return work
 
 
@@ -111,18 +98,7 @@ def real_library(tmp_path_factory):
         "atlas:\n  preview_size: 128\n"
     )
     targets = [f"results/wrinkles/{i}/manifest.json" for i in ("ann", "bob", "cy")]
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "--cores",
-        "2",
-        *targets,
-        "--configfile",
-        "config/lib.yaml",
-    ]
-    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_snakemake(work, *targets, "--configfile", "config/lib.yaml")
     return work, lib, targets
 
 
@@ -137,11 +113,8 @@ def test_changing_one_raw_scan_reruns_only_what_depends_on_it(real_library):
     # change the content of the source identity's raw expression albedo
     path = lib / source / "smile" / "albedo.exr"
     write_image(path, read_image(path) * 0.9)
-    cmd = [sys.executable, "-m", "snakemake", "-n", "--cores", "2", *targets,
-           "--configfile", "config/lib.yaml"]  # fmt: skip
-    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=300)
+    proc = run_snakemake(work, *targets, "-n", "--configfile", "config/lib.yaml")
     out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out
     outputs = " ".join(line for line in out.splitlines() if "output:" in line)
     # that identity's registration of the scan, its cleanup and its wrinkle jobs ...
     assert f"results/registered/{source}/smile.npz" in outputs

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import csv
 import io
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import copy_workflow
+from tests.conftest import copy_workflow, run_snakemake
 
 TEST_CONFIG = """\
 atlas:
@@ -24,11 +22,7 @@ scans:
 
 
 def snakemake(workdir: Path, *args, check=True):
-    cmd = [sys.executable, "-m", "snakemake", "--cores", "2", *args]
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
-    return proc
+    return run_snakemake(workdir, *args, check=check, timeout=600)
 
 
 @pytest.fixture
@@ -158,10 +152,10 @@ def test_same_outputs_at_any_core_count(tmp_path):
     for cores in ("1", "2"):
         work = copy_workflow(tmp_path / f"cores{cores}")
         (work / "config" / "test.yaml").write_text(TEST_CONFIG)
-        cmd = [sys.executable, "-m", "snakemake", "--cores", cores, "results/scans/id000",
-               "results/scans/id001", "--configfile", "config/test.yaml"]  # fmt: skip
-        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
-        assert proc.returncode == 0, proc.stderr
+        run_snakemake(
+            work, "results/scans/id000", "results/scans/id001",
+            "--configfile", "config/test.yaml", cores=cores,
+        )  # fmt: skip
         files = sorted(p for p in (work / "results" / "scans").rglob("*") if p.is_file())
         digests.append(
             {str(p.relative_to(work)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
