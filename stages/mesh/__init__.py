@@ -10,6 +10,7 @@ import os
 
 from stages.errors import InputError
 
+from .normals import face_normals, vertex_normals
 from .obj import read_obj, write_obj
 from .ply import read_ply, write_ply
 from .polygons import Mesh, Polygons
@@ -21,10 +22,12 @@ __all__ = [
     "boundary_edges",
     "boundary_loops",
     "edges",
+    "face_normals",
     "read_mesh",
     "read_obj",
     "read_ply",
     "vertex_adjacency",
+    "vertex_normals",
     "write_mesh",
     "write_obj",
     "write_ply",

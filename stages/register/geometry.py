@@ -10,6 +10,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from stages.mesh.normals import face_normals, vertex_normals
+
 __all__ = [
     "SurfaceQuery",
     "boundary_vertex_mask",
@@ -18,46 +20,6 @@ __all__ = [
     "uniform_laplacian",
     "vertex_normals",
 ]
-
-
-def face_normals(vertices: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Unit normals of triangles.
-
-    Parameters
-    ----------
-    vertices : (N, 3) float
-    tris : (K, 3) int
-
-    Returns
-    -------
-    (K, 3) float64, zero for degenerate triangles.
-    """
-    p = vertices[tris]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
-def vertex_normals(vertices: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals.
-
-    Parameters
-    ----------
-    vertices : (N, 3) float
-    tris : (K, 3) int
-
-    Returns
-    -------
-    (N, 3) float64, zero for vertices on no (non-degenerate) triangle.
-    """
-    p = vertices[tris]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 * area * unit normal
-    idx = tris.reshape(-1)
-    acc = np.stack(
-        [np.bincount(idx, np.repeat(n[:, j], 3), minlength=len(vertices)) for j in range(3)], 1
-    )
-    length = np.linalg.norm(acc, axis=1, keepdims=True)
-    return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
 
 
 def _edge_keys(tris: np.ndarray, n: int) -> np.ndarray:

@@ -16,6 +16,8 @@ import zlib
 
 import numpy as np
 
+from stages.mesh.normals import vertex_normals  # noqa: F401 - re-exported for callers
+
 #: Stage id in the random seeds: ``default_rng([seed, STAGE_ID, index, purpose])``.
 STAGE_ID = zlib.crc32(b"render")
 
@@ -240,17 +242,6 @@ def head_transform(model, neutral: np.ndarray, params: dict):
     centre = neutral[face].mean(axis=0) if face.any() else neutral.mean(axis=0)
     r = MODEL_TO_WORLD @ rotation_xyz(params["head_pitch"], params["head_yaw"], params["head_roll"])
     return r, centre
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(V, 3) area-weighted unit vertex normals of a triangle mesh (V, 3), (T, 3)."""
-    v = vertices[triangles]
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    out = np.zeros_like(vertices)
-    for k in range(3):  # three corners, vectorised over triangles
-        np.add.at(out, triangles[:, k], n)
-    norm = np.linalg.norm(out, axis=1, keepdims=True)
-    return out / np.maximum(norm, 1e-12)
 
 
 def image_geometry(model, params: dict, config: dict) -> dict:

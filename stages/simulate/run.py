@@ -19,12 +19,13 @@ import numpy as np
 from stages.imageio import write_image, write_preview_png
 from stages.io import write_text
 from stages.mesh import Mesh, write_mesh
+from stages.mesh.normals import vertex_normals
 from stages.uvraster import barycentric_lookup, pad_islands
 
 from .artefacts import artefact_layers
 from .config import NEUTRAL, check_sim_config, rng
 from .fields import sample_bilinear, smooth_noise, tile_atlases, uv_tile, uv_to_pixel
-from .scan import apply_pose, build_geometry, random_pose, vertex_normals
+from .scan import apply_pose, build_geometry, random_pose
 from .skin import P_HAIR, P_PHASE, P_SCAN, sample_identity, tile_base
 from .wrinkles import expression_textures, tile_wrinkles, vertex_fields
 

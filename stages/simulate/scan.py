@@ -92,17 +92,6 @@ def face_normals(vertices: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     return n / np.maximum(length, 1e-30)[:, None], 0.5 * length
 
 
-def vertex_normals(vertices: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (N, 3)."""
-    p = vertices[tris]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 * area * unit normal
-    idx = tris.reshape(-1)
-    acc = np.stack(
-        [np.bincount(idx, np.repeat(n[:, j], 3), minlength=len(vertices)) for j in range(3)], 1
-    )
-    return acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-30)
-
-
 def build_geometry(model, vertices: np.ndarray, g: np.random.Generator, levels: int = 1):
     """Scan topology, coverage and UV atlas from the true model-topology mesh.
 
