@@ -26,6 +26,7 @@ from stages.errors import InputError
 from stages.io import atomic_path
 
 __all__ = [
+    "image_info",
     "read_image",
     "write_image",
     "write_preview_png",
@@ -60,6 +61,36 @@ def _normalise_size(size) -> tuple[int, int]:
     return int(h), int(w)
 
 
+def _open(path: str):
+    """Open ``path`` for reading; InputError naming the file when that is impossible."""
+    if not os.path.exists(path):
+        raise InputError("file does not exist", path)
+    if os.path.isdir(path):
+        raise InputError("is a directory, not an image file", path)
+    inp = oiio.ImageInput.open(path, _unassociated_config())
+    if inp is None:
+        msg = oiio.geterror() or "unknown error"
+        raise InputError(f"cannot open image: {msg}", path)
+    return inp
+
+
+def image_info(path) -> tuple[int, int, int]:
+    """``(height, width, channels)`` of an image file, from its header only (no pixels read).
+
+    Raises
+    ------
+    InputError
+        The file does not exist or OpenImageIO cannot open it.
+    """
+    path = os.fspath(path)
+    inp = _open(path)
+    try:
+        spec = inp.spec()
+        return int(spec.height), int(spec.width), int(spec.nchannels)
+    finally:
+        inp.close()
+
+
 def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
     """Read an image file into a float32 array.
 
@@ -88,15 +119,7 @@ def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
         channel count or size is not the expected one, or a float file holds NaN/inf.
     """
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError("file does not exist", path)
-    if os.path.isdir(path):
-        raise InputError("is a directory, not an image file", path)
-
-    inp = oiio.ImageInput.open(path, _unassociated_config())
-    if inp is None:
-        msg = oiio.geterror() or "unknown error"
-        raise InputError(f"cannot open image: {msg}", path)
+    inp = _open(path)
     try:
         spec = inp.spec()
         h, w, nch = spec.height, spec.width, spec.nchannels

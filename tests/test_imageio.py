@@ -337,3 +337,19 @@ def test_writes_are_byte_reproducible(tmp_path):
         )
         time.sleep(1.1)
     assert digests[0] == digests[1]
+
+
+def test_image_info_reads_the_header(tmp_path):
+    from stages.imageio import image_info
+
+    path = tmp_path / "a.exr"
+    write_image(path, np.zeros((6, 10, 3), np.float32))
+    assert image_info(path) == (6, 10, 3)
+    write_image(tmp_path / "m.png", np.zeros((4, 5), np.float32))
+    assert image_info(tmp_path / "m.png") == (4, 5, 1)
+    with pytest.raises(InputError, match="does not exist"):
+        image_info(tmp_path / "missing.exr")
+    bad = tmp_path / "bad.exr"
+    bad.write_bytes(b"not an image")
+    with pytest.raises(InputError, match="bad.exr"):
+        image_info(bad)

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from stages.errors import InputError
-from stages.imageio import read_image, write_image, write_preview_png
+from stages.imageio import image_info, read_image, write_image, write_preview_png
 
 from .core import clean_textures, coarse_mask, fine_mask, keep_weight
 from .params import CleanParams
@@ -125,8 +125,7 @@ def _read_displacement(path, size):
 
 def _image_size(path) -> int:
     """Edge length of a square tile image (first read decides the size of everything)."""
-    img = read_image(path)
-    h, w = img.shape[:2]
+    h, w, _ = image_info(path)
     if h != w:
         raise InputError(f"texture tiles must be square, found {h}x{w}", path)
     return h

@@ -2,22 +2,25 @@
 
 Run by hand (not part of the test suite); prints the figures, asserts nothing:
 
-    .venv/bin/python tests/bench/bench_clean.py [--size 4096] [--expressions 8]
+    .venv/bin/python tests/bench/bench_clean.py [--size 4096] [--expressions 8] [--jobs 2]
 
 Synthetic data: smooth clean neutral textures, a raw neutral with hair strands, speckles and
 blobs, expression textures with furrows plus the same strands. Setup (writing the inputs) is
 not timed; the timed part is :func:`run_fine_mask` once and :func:`run_clean_textures` per
-expression, reading and writing EXR/PNG like the pipeline rules. Peak memory is the process
+expression, reading and writing EXR/PNG like the pipeline rules; the cleaning jobs run as
+``--jobs`` concurrent processes, as ``snakemake --cores 2`` runs them. Peak memory is the process
 ``ru_maxrss`` (setup included, so an upper bound).
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import resource
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -75,10 +78,31 @@ def make_inputs(root: Path, size: int, n_expr: int, progress=print):
     return clean_a, clean_d, art, coarse
 
 
+def clean_one(root: Path, e: int) -> None:
+    """One ``clean_textures`` job: the pipeline runs one per (identity, expression)."""
+    cv2.setNumThreads(1 if multiprocessing.parent_process() else 2)
+    d = root / f"e{e}"
+    run_clean_textures(
+        [d / "albedo.1001.exr"], [d / "displacement.1001.exr"],
+        [root / "coverage.1001.png"],
+        [root / "clean_albedo.1001.exr"], [root / "clean_displacement.1001.exr"],
+        [root / "coarse.1001.png"], [root / "fine.1001.png"],
+        [root / "out" / f"e{e}" / "albedo.1001.exr"],
+        [root / "out" / f"e{e}" / "displacement.1001.exr"],
+        preview_png=root / "out" / f"e{e}" / "preview.png", progress=lambda *_: None,
+    )  # fmt: skip
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--expressions", type=int, default=8)
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=2,
+        help="concurrent cleaning jobs, as `snakemake --cores 2` runs them (1: one process)",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(2)
     with tempfile.TemporaryDirectory() as tmp:
@@ -97,19 +121,21 @@ def main():
         )  # fmt: skip
         t_fine = time.perf_counter() - t0
         t1 = time.perf_counter()
-        for e in range(args.expressions):
-            d = root / f"e{e}"
-            run_clean_textures(
-                [d / "albedo.1001.exr"], [d / "displacement.1001.exr"],
-                [root / "coverage.1001.png"],
-                [root / "clean_albedo.1001.exr"], [root / "clean_displacement.1001.exr"],
-                [root / "coarse.1001.png"], [root / "fine.1001.png"],
-                [root / "out" / f"e{e}" / "albedo.1001.exr"],
-                [root / "out" / f"e{e}" / "displacement.1001.exr"],
-                preview_png=root / "out" / f"e{e}" / "preview.png", **quiet,
-            )  # fmt: skip
+        if args.jobs > 1:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(args.jobs, mp_context=ctx) as pool:
+                list(pool.map(clean_one, [root] * args.expressions, range(args.expressions)))
+        else:
+            for e in range(args.expressions):
+                clean_one(root, e)
         t_clean = time.perf_counter() - t1
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        if args.jobs > 1:
+            print(
+                f"cleaning jobs: {args.jobs} concurrent processes, largest job peak rss "
+                f"{rss_child:.0f} MiB (all jobs together at most {args.jobs * rss_child:.0f} MiB)"
+            )
         print(
             f"{args.size} px, {args.expressions} expressions: fine mask {t_fine:.2f} s, "
             f"cleaning {t_clean:.2f} s ({t_clean / args.expressions:.2f} s each), "
