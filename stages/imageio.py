@@ -17,6 +17,7 @@ later filter), and :func:`write_image` refuses to write them.
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -26,6 +27,7 @@ from stages.errors import InputError
 from stages.io import atomic_path
 
 __all__ = [
+    "BackgroundWriter",
     "image_info",
     "read_image",
     "write_image",
@@ -242,7 +244,7 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
         key = _pick(dtype, _EXR_DTYPES, "dtype", ext)
         fmt = _EXR_DTYPES[key]
         comp = _pick(compression, _EXR_COMPRESSIONS, "compression", ext)
-        pixels = a.astype(np.float32)
+        pixels = a.astype(np.float32, copy=False)
         if c == 1:
             names = ("Y",)
     elif ext == ".png":
@@ -259,7 +261,7 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
             pixels = _quantise(a, _TIFF_DTYPES[key])
             fmt = oiio.UINT8 if key == "uint8" else oiio.UINT16
         else:
-            pixels = a.astype(np.float32)
+            pixels = a.astype(np.float32, copy=False)
             fmt = _TIFF_DTYPES[key]
     else:
         raise ValueError(f"unsupported image extension {ext!r} for {path} (use .exr, .png, .tif)")
@@ -349,3 +351,59 @@ def write_preview_png(path, array) -> None:
     if a.shape[2] == 4:
         encoded[:, :, 3] = a[:, :, 3]
     write_image(path, encoded, dtype="uint8")
+
+
+class BackgroundWriter:
+    """:func:`write_image` on a background thread, so encoding overlaps the caller's compute.
+
+    OpenImageIO releases the GIL while it encodes and writes, so one writer thread lets a
+    single-process stage use a second core. At most ``pending`` writes are outstanding: a
+    further :meth:`write` waits for the oldest one, which bounds the memory held by queued
+    arrays. The caller must not modify an array after handing it over. A failed write is
+    re-raised by the next :meth:`write` or by leaving the ``with`` block; every write is atomic,
+    so a failure leaves no partial file.
+
+    Use as a context manager::
+
+        with BackgroundWriter() as out:
+            out.write("a.exr", albedo)
+    """
+
+    def __init__(self, pending: int = 2):
+        from concurrent.futures import ThreadPoolExecutor
+
+        if pending < 1:
+            raise ValueError(f"pending must be at least 1, got {pending}")
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="image-writer")
+        self._pending = int(pending)
+        self._futures = []
+
+    def _drain(self, keep: int) -> None:
+        while len(self._futures) > keep:
+            self._futures.pop(0).result()
+
+    def write(self, path, array, **kwargs) -> None:
+        """Queue ``write_image(path, array, **kwargs)``; checks the array now, writes later."""
+        a = _as_hwc(array)  # bad arrays fail here, in the caller's frame
+        self._drain(self._pending - 1)
+        self._futures.append(self._pool.submit(write_image, path, a, **kwargs))
+
+    def close(self) -> None:
+        """Wait for every queued write; re-raise the first failure."""
+        try:
+            self._drain(0)
+        finally:
+            for f in self._futures:
+                f.cancel()
+            self._futures.clear()
+            self._pool.shutdown(wait=True)
+
+    def __enter__(self) -> BackgroundWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # the caller failed: finish what is queued, keep the caller's exception
+            with contextlib.suppress(Exception):
+                self.close()

@@ -353,3 +353,29 @@ def test_image_info_reads_the_header(tmp_path):
     bad.write_bytes(b"not an image")
     with pytest.raises(InputError, match="bad.exr"):
         image_info(bad)
+
+
+def test_background_writer_writes_everything_before_close(tmp_path):
+    from stages.imageio import BackgroundWriter
+
+    arrays = [np.full((8, 8, 3), i / 8, np.float32) for i in range(5)]  # exact in half
+    with BackgroundWriter(pending=2) as out:
+        for i, a in enumerate(arrays):
+            out.write(tmp_path / f"{i}.exr", a)
+    for i, a in enumerate(arrays):
+        np.testing.assert_array_equal(read_image(tmp_path / f"{i}.exr"), a)
+
+
+def test_background_writer_reraises_a_failed_write(tmp_path):
+    from stages.imageio import BackgroundWriter
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OSError):
+        with BackgroundWriter() as out:
+            out.write(blocker / "a.exr", np.zeros((4, 4), np.float32))  # parent is a file
+    with pytest.raises(ValueError, match="NaN"):  # bad arrays fail in the caller, at once
+        with BackgroundWriter() as out:
+            out.write(tmp_path / "b.exr", np.full((4, 4), np.nan, np.float32))
+    assert not (tmp_path / "b.exr").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]

@@ -101,14 +101,14 @@ def smooth_noise(
     (size, size, channels) float32
     """
     low = int(np.clip(round(size / max(scale_px, 1.0)), 2, size))
-    white = rng.standard_normal((low + 4, low + 4, channels)).astype(np.float32)
+    white = rng.standard_normal((low + 4, low + 4, channels)).astype(np.float32, copy=False)
     white = cv2.GaussianBlur(white, (0, 0), 0.8).reshape(low + 4, low + 4, channels)
     # crop the border that the blur darkens, then upsample smoothly
     field = cv2.resize(white[2:-2, 2:-2], (size, size), interpolation=cv2.INTER_CUBIC)
     field = field.reshape(size, size, channels)
     field -= field.mean(axis=(0, 1), keepdims=True)
     field /= field.std(axis=(0, 1), keepdims=True) + 1e-8
-    return field.astype(np.float32)
+    return field.astype(np.float32, copy=False)
 
 
 def blur(image: np.ndarray, sigma: float) -> np.ndarray:
@@ -134,7 +134,7 @@ def uv_to_pixel(uv: np.ndarray, size: int, tile: int) -> tuple[np.ndarray, np.nd
     tu, tv = tile_origin(tile)
     col = (uv[..., 0] - tu) * size - 0.5
     row = (tv + 1 - uv[..., 1]) * size - 0.5
-    return col.astype(np.float32), row.astype(np.float32)
+    return col.astype(np.float32, copy=False), row.astype(np.float32, copy=False)
 
 
 def uv_tile(uv: np.ndarray) -> np.ndarray:

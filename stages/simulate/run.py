@@ -16,7 +16,7 @@ import tempfile
 import cv2
 import numpy as np
 
-from stages.imageio import write_image, write_preview_png
+from stages.imageio import BackgroundWriter, write_preview_png
 from stages.io import write_text
 from stages.mesh import Mesh, write_mesh
 from stages.mesh.normals import vertex_normals
@@ -201,130 +201,135 @@ def _simulate_into(
     scans = [(NEUTRAL, {})] + list(expressions.items())
     preview = {}
     all_stats = {}
-    for si, (name, weights) in enumerate(scans):  # one scan after another bounds memory
-        g = rng(seed, index, P_SCAN, si)
-        verts = model.vertices(identity=person.coefficients, expression=weights or None)
-        tdir = os.path.join(root, "truth", name)
-        sdir = os.path.join(root, name)
-        os.makedirs(sdir, exist_ok=True)
-        os.makedirs(tdir, exist_ok=True)
-        np.save(os.path.join(tdir, "vertices.npy"), verts.astype(np.float64))
-        _json(os.path.join(tdir, "expression.json"), {"name": name, "weights": weights})
-        vfields = None
-        if weights:
-            t, vfields = vertex_fields(model, neutral_v, verts)
-            np.save(os.path.join(tdir, "tension.npy"), t.astype(np.float32))
-        geo = build_geometry(model, verts, g, levels=levels)
-        vtile = uv_tile(geo.vertex_model_uv)
-        ttile = uv_tile(geo.corner_model_uv.mean(axis=1))
-        vdisp = np.zeros(len(geo.vertices), np.float32)
-        tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, size, 1001)
-        tri_s, bary_s = tri_s.reshape(-1), bary_s.reshape(-1, 3)
-        covered_s = np.flatnonzero(tri_s >= 0).astype(np.int32)
-        texel_muv = np.einsum(
-            "nk,nkc->nc", bary_s[covered_s], geo.corner_model_uv[tri_s[covered_s]]
-        )  # float64: model UVs need more than float32 at 4096 px texels of far tiles
-        texel_tile = ttile[tri_s[covered_s]].astype(np.int16)
-        del bary_s
-        scan_alb = np.zeros((size * size, 3), np.float32)
-        scan_disp = np.zeros((size * size, 1), np.float32)
-        scan_mask = np.zeros((size * size, 1), np.float32)
-        stats = {}
-        for tile in tiles:  # one tile at a time
-            base, atlas = bases[tile], atlases[tile]
-            wr = None
-            if vfields is not None:
-                wr = tile_wrinkles(
-                    atlas,
-                    vfields,
-                    warps[tile],
-                    depth=person.wrinkle_depth,
-                    spacing_px=person.wrinkle_spacing / base.cm_per_texel,
-                    modulation=mods[tile],
+    # encoding runs on a background thread (OpenImageIO releases the GIL): a second core
+    with BackgroundWriter(pending=2) as writer:
+        for si, (name, weights) in enumerate(scans):  # one scan after another bounds memory
+            g = rng(seed, index, P_SCAN, si)
+            verts = model.vertices(identity=person.coefficients, expression=weights or None)
+            tdir = os.path.join(root, "truth", name)
+            sdir = os.path.join(root, name)
+            os.makedirs(sdir, exist_ok=True)
+            os.makedirs(tdir, exist_ok=True)
+            np.save(os.path.join(tdir, "vertices.npy"), verts.astype(np.float64))
+            _json(os.path.join(tdir, "expression.json"), {"name": name, "weights": weights})
+            vfields = None
+            if weights:
+                t, vfields = vertex_fields(model, neutral_v, verts)
+                np.save(os.path.join(tdir, "tension.npy"), t.astype(np.float32, copy=False))
+            geo = build_geometry(model, verts, g, levels=levels)
+            vtile = uv_tile(geo.vertex_model_uv)
+            ttile = uv_tile(geo.corner_model_uv.mean(axis=1))
+            vdisp = np.zeros(len(geo.vertices), np.float32)
+            tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, size, 1001)
+            tri_s, bary_s = tri_s.reshape(-1), bary_s.reshape(-1, 3)
+            covered_s = np.flatnonzero(tri_s >= 0).astype(np.int32)
+            texel_muv = np.einsum(
+                "nk,nkc->nc", bary_s[covered_s], geo.corner_model_uv[tri_s[covered_s]]
+            )  # float64: model UVs need more than float32 at 4096 px texels of far tiles
+            texel_tile = ttile[tri_s[covered_s]].astype(np.int16)
+            del bary_s
+            scan_alb = np.zeros((size * size, 3), np.float32)
+            scan_disp = np.zeros((size * size, 1), np.float32)
+            scan_mask = np.zeros((size * size, 1), np.float32)
+            stats = {}
+            for tile in tiles:  # one tile at a time
+                base, atlas = bases[tile], atlases[tile]
+                wr = None
+                if vfields is not None:
+                    wr = tile_wrinkles(
+                        atlas,
+                        vfields,
+                        warps[tile],
+                        depth=person.wrinkle_depth,
+                        spacing_px=person.wrinkle_spacing / base.cm_per_texel,
+                        modulation=mods[tile],
+                    )
+                albedo, disp = expression_textures(base, wr)
+                raw_a, raw_d, mask, st = artefact_layers(
+                    rng(seed, index, P_SCAN, si, tile),
+                    person,
+                    base.masks,
+                    atlas.covered,
+                    albedo,
+                    disp,
+                    hair=rng(seed, index, P_HAIR, tile),
                 )
-            albedo, disp = expression_textures(base, wr)
-            raw_a, raw_d, mask, st = artefact_layers(
-                rng(seed, index, P_SCAN, si, tile),
-                person,
-                base.masks,
-                atlas.covered,
-                albedo,
-                disp,
-                hair=rng(seed, index, P_HAIR, tile),
-            )
-            stats[str(tile)] = st
-            write_image(os.path.join(tdir, f"albedo.{tile}.exr"), albedo)
-            write_image(os.path.join(tdir, f"displacement.{tile}.exr"), disp)
-            write_image(os.path.join(tdir, f"raw_albedo.{tile}.exr"), raw_a)
-            write_image(os.path.join(tdir, f"raw_displacement.{tile}.exr"), raw_d)
-            write_image(os.path.join(tdir, f"artefacts.{tile}.png"), mask)
-            if wr is None:
-                neutral_textures[tile] = (albedo, disp)
-                write_image(os.path.join(sdir, f"clean_albedo.{tile}.exr"), albedo)
-                write_image(os.path.join(sdir, f"clean_displacement.{tile}.exr"), disp)
-            else:
-                na, nd = neutral_textures[tile]
-                write_image(os.path.join(tdir, f"wrinkle_displacement.{tile}.exr"), disp - nd)
-                write_image(os.path.join(tdir, f"wrinkle_albedo.{tile}.exr"), albedo - na)
-                comp = np.concatenate([wr.compression[..., None], wr.direction], axis=-1)
-                write_image(os.path.join(tdir, f"compression.{tile}.exr"), comp, dtype="float")
-                if si == 1:
-                    preview["wrinkle"] = disp - nd
-            if tile == tiles[0] and si == 0:
-                preview["clean"] = albedo
-            # displacement at the scan vertices and raw textures at the scan texels of this tile
-            sel = np.flatnonzero(vtile == tile)
-            col, row = uv_to_pixel(geo.vertex_model_uv[sel], size, tile)
-            vdisp[sel] = sample_bilinear(disp, col, row)[:, 0]
-            tsel = np.flatnonzero(texel_tile == tile)
-            col, row = uv_to_pixel(texel_muv[tsel], size, tile)
-            dst = covered_s[tsel]
-            scan_alb[dst] = sample_bilinear(raw_a, col, row)
-            scan_disp[dst] = sample_bilinear(raw_d, col, row)
-            scan_mask[dst] = sample_bilinear(mask.astype(np.float32), col, row)
-            del albedo, disp, raw_a, raw_d, mask, wr
-        all_stats[name] = stats
-        _json(os.path.join(tdir, "artefacts.json"), stats)
+                stats[str(tile)] = st
+                writer.write(os.path.join(tdir, f"albedo.{tile}.exr"), albedo)
+                writer.write(os.path.join(tdir, f"displacement.{tile}.exr"), disp)
+                writer.write(os.path.join(tdir, f"raw_albedo.{tile}.exr"), raw_a)
+                writer.write(os.path.join(tdir, f"raw_displacement.{tile}.exr"), raw_d)
+                writer.write(os.path.join(tdir, f"artefacts.{tile}.png"), mask)
+                if wr is None:
+                    neutral_textures[tile] = (albedo, disp)
+                    writer.write(os.path.join(sdir, f"clean_albedo.{tile}.exr"), albedo)
+                    writer.write(os.path.join(sdir, f"clean_displacement.{tile}.exr"), disp)
+                else:
+                    na, nd = neutral_textures[tile]
+                    wrinkle_d = disp - nd
+                    writer.write(os.path.join(tdir, f"wrinkle_displacement.{tile}.exr"), wrinkle_d)
+                    writer.write(os.path.join(tdir, f"wrinkle_albedo.{tile}.exr"), albedo - na)
+                    comp = np.concatenate([wr.compression[..., None], wr.direction], axis=-1)
+                    writer.write(os.path.join(tdir, f"compression.{tile}.exr"), comp, dtype="float")
+                    if si == 1 and "wrinkle" not in preview:  # small copies only: bounded memory
+                        depth = max(float(np.abs(wrinkle_d).max()), 1e-6)
+                        preview["wrinkle"] = (_preview_tile(wrinkle_d), depth)
+                    del wrinkle_d
+                if tile == tiles[0] and si == 0:
+                    preview["clean"] = _preview_tile(albedo)
+                # displacement at the scan vertices and raw textures at the scan texels of this tile
+                sel = np.flatnonzero(vtile == tile)
+                col, row = uv_to_pixel(geo.vertex_model_uv[sel], size, tile)
+                vdisp[sel] = sample_bilinear(disp, col, row)[:, 0]
+                tsel = np.flatnonzero(texel_tile == tile)
+                col, row = uv_to_pixel(texel_muv[tsel], size, tile)
+                dst = covered_s[tsel]
+                scan_alb[dst] = sample_bilinear(raw_a, col, row)
+                scan_disp[dst] = sample_bilinear(raw_d, col, row)
+                scan_mask[dst] = sample_bilinear(mask.astype(np.float32, copy=False), col, row)
+                del albedo, disp, raw_a, raw_d, mask, wr
+            all_stats[name] = stats
+            _json(os.path.join(tdir, "artefacts.json"), stats)
 
-        # geometry: displaced along normals, sensor noise, rigid pose
-        normals = vertex_normals(geo.vertices, geo.tris)
-        pts = geo.vertices + normals * vdisp[:, None].astype(np.float64)
-        pts += g.normal(0.0, SENSOR_NOISE_CM, pts.shape)
-        pose = random_pose(g)
-        _json(
-            os.path.join(tdir, "transform.json"),
-            {**pose, "convention": "scan = scale * R @ model + t"},
-        )
-        mesh = Mesh(vertices=apply_pose(pts, pose), faces=geo.tris, uvs=geo.uvs)
-        write_mesh(os.path.join(sdir, f"scan.{mesh_format}"), mesh)
-        if write_landmarks:
-            lm = verts[model.landmarks] + g.normal(0.0, LANDMARK_NOISE_CM, (68, 3))
+            # geometry: displaced along normals, sensor noise, rigid pose
+            normals = vertex_normals(geo.vertices, geo.tris)
+            pts = geo.vertices + normals * vdisp[:, None].astype(np.float64)
+            pts += g.normal(0.0, SENSOR_NOISE_CM, pts.shape)
+            pose = random_pose(g)
             _json(
-                os.path.join(sdir, "landmarks.json"),
-                {"convention": "ibug68", "points": np.round(apply_pose(lm, pose), 6).tolist()},
+                os.path.join(tdir, "transform.json"),
+                {**pose, "convention": "scan = scale * R @ model + t"},
             )
-        cov = (tri_s >= 0).reshape(size, size)
-        pad = max(4, size // 128)
-        alb_img = pad_islands(scan_alb.reshape(size, size, 3), cov, iterations=pad)
-        disp_img = pad_islands(scan_disp.reshape(size, size, 1), cov, iterations=pad)
-        write_image(os.path.join(sdir, "albedo.exr"), alb_img)
-        write_image(os.path.join(sdir, "displacement.exr"), disp_img)
-        write_image(os.path.join(tdir, "artefacts_scan.png"), scan_mask.reshape(size, size) > 0.5)
-        if si == 0:
-            preview["raw"] = alb_img
-        total = sum(s["total"] for s in stats.values())
-        progress(
-            f"{identity}/{name}: scan {len(geo.vertices)} vertices {len(geo.tris)} triangles, "
-            f"scale {pose['scale']:.3g}, artefact texels {total}"
-        )
-        del scan_alb, scan_disp, scan_mask, tri_s, texel_muv
+            mesh = Mesh(vertices=apply_pose(pts, pose), faces=geo.tris, uvs=geo.uvs)
+            write_mesh(os.path.join(sdir, f"scan.{mesh_format}"), mesh)
+            if write_landmarks:
+                lm = verts[model.landmarks] + g.normal(0.0, LANDMARK_NOISE_CM, (68, 3))
+                _json(
+                    os.path.join(sdir, "landmarks.json"),
+                    {"convention": "ibug68", "points": np.round(apply_pose(lm, pose), 6).tolist()},
+                )
+            cov = (tri_s >= 0).reshape(size, size)
+            pad = max(4, size // 128)
+            alb_img = pad_islands(scan_alb.reshape(size, size, 3), cov, iterations=pad)
+            disp_img = pad_islands(scan_disp.reshape(size, size, 1), cov, iterations=pad)
+            writer.write(os.path.join(sdir, "albedo.exr"), alb_img)
+            writer.write(os.path.join(sdir, "displacement.exr"), disp_img)
+            writer.write(
+                os.path.join(tdir, "artefacts_scan.png"), scan_mask.reshape(size, size) > 0.5
+            )
+            if si == 0:
+                preview["raw"] = _preview_tile(alb_img)
+            total = sum(s["total"] for s in stats.values())
+            progress(
+                f"{identity}/{name}: scan {len(geo.vertices)} vertices {len(geo.tris)} triangles, "
+                f"scale {pose['scale']:.3g}, artefact texels {total}"
+            )
+            del scan_alb, scan_disp, scan_mask, tri_s, texel_muv
 
     # preview: raw albedo (scan UV) | clean albedo (model UV) | true wrinkle displacement
-    panels = [_preview_tile(preview["raw"]), _preview_tile(preview["clean"])]
-    wrinkle = preview.get("wrinkle")
-    if wrinkle is not None:
-        w = _preview_tile(wrinkle)
-        depth = max(float(np.abs(wrinkle).max()), 1e-6)
+    panels = [preview["raw"], preview["clean"]]
+    if "wrinkle" in preview:
+        w, depth = preview["wrinkle"]
         panels.append(np.clip(0.5 + 0.5 * w / depth, 0, 1) ** 2.2)  # grey 0.5 = no wrinkle
     else:
         panels.append(np.full_like(panels[0], 0.5**2.2))

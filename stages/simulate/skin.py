@@ -117,7 +117,7 @@ def region_values(model, vertices: np.ndarray) -> np.ndarray:
     nose_y = lm[30, 1]
     hair = r["skin"] & ~r["hockey"] & ~r["neck"] & (vertices[:, 1] > nose_y)
     cols = [r["lips"], r["brows"], r["hockey"], r["neck"], r["eyes"], hair, r["face"]]
-    return np.stack(cols, axis=1).astype(np.float32)
+    return np.stack(cols, axis=1).astype(np.float32, copy=False)
 
 
 ZONES = ("lips", "brows", "hockey", "neck", "eyes", "hair", "face")
@@ -191,7 +191,7 @@ def tile_base(
     lips, brows, hockey, face = zone["lips"], zone["brows"], zone["hockey"], zone["face"]
 
     # ---- albedo: tone, blotchy low-frequency colour, redness, lips, brows, freckles
-    tone = identity.tone.astype(np.float32)
+    tone = identity.tone.astype(np.float32, copy=False)
     blotch = smooth_noise(g, S, 90 * k, 3)
     albedo = tone * (1.0 + 0.06 * blotch + 0.03 * smooth_noise(g, S, 12 * k, 1))
     del blotch
@@ -207,7 +207,7 @@ def tile_base(
     streaks = cv2.resize(streaks / (streaks.std() + 1e-8), (S, S), interpolation=cv2.INTER_LINEAR)
     brow_amount = brows * np.clip(0.75 + 0.35 * streaks, 0, 1)
     del streaks
-    hair = identity.hair_colour.astype(np.float32)
+    hair = identity.hair_colour.astype(np.float32, copy=False)
     albedo += brow_amount[..., None] * (hair - albedo)
     if identity.freckles > 0:
         dots = (g.random((S, S), dtype=np.float32) < identity.freckles * 2.5e-3 / k**2).astype(
@@ -222,15 +222,15 @@ def tile_base(
     # ---- displacement: low-frequency relief, fine grain, pores
     disp = 0.006 * smooth_noise(g, S, 60 * k)[..., 0] + 0.0015 * smooth_noise(g, S, 4 * k)[..., 0]
     disp += 0.004 * brow_amount  # brow hair stands up a little
-    pore_seed = (g.random((S, S), dtype=np.float32) < 0.02 / k**2).astype(np.float32)
+    pore_seed = (g.random((S, S), dtype=np.float32) < 0.02 / k**2).astype(np.float32, copy=False)
     pore_shape = blur(pore_seed, 0.7 * k) * np.float32(2 * np.pi * (0.7 * k) ** 2)
     del pore_seed
     density = 0.6 + 0.4 * smoothstep(hockey, 0.2, 0.8)  # more pores on the face (nose, cheeks)
-    pores = (-0.004 * np.clip(pore_shape, 0, 1.5) * density).astype(np.float32)
-    pore_albedo = (1.0 + pores * np.float32(0.6 * 0.12 / 0.004)).astype(np.float32)  # <= 11 %
+    pores = (-0.004 * np.clip(pore_shape, 0, 1.5) * density).astype(np.float32, copy=False)
+    pore_albedo = (1.0 + pores * np.float32(0.6 * 0.12 / 0.004)).astype(np.float32, copy=False)  # <= 11 %
     return TileBase(
-        albedo=np.clip(albedo, 0.005, 1.0).astype(np.float32),
-        displacement=disp.astype(np.float32),
+        albedo=np.clip(albedo, 0.005, 1.0).astype(np.float32, copy=False),
+        displacement=disp.astype(np.float32, copy=False),
         pores=pores,
         pore_albedo=pore_albedo,
         masks=masks,

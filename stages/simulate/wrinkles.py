@@ -108,7 +108,7 @@ def vertex_fields(model, rest: np.ndarray, deformed: np.ndarray):
     fields = np.concatenate(
         [np.clip(t, 0, None)[:, None], np.clip(-t, 0, None)[:, None], tens], axis=1
     )
-    return t, fields.astype(np.float32)
+    return t, fields.astype(np.float32, copy=False)
 
 
 @dataclass
@@ -162,7 +162,7 @@ def tile_wrinkles(
     comp, expa = f[..., 0].copy(), f[..., 1].copy()
     theta = (0.5 * np.arctan2(2 * f[..., 3], f[..., 2] - f[..., 4])) % np.pi  # main axis
     del f
-    direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1).astype(np.float32)
+    direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1).astype(np.float32, copy=False)
     amp = depth * np.clip(
         (comp - COMPRESSION_THRESHOLD) / (COMPRESSION_FULL - COMPRESSION_THRESHOLD), 0.0, 1.6
     )
@@ -177,18 +177,18 @@ def tile_wrinkles(
         yw = rows + warp[..., 1].reshape(-1)[idx]
         pos = theta.reshape(-1)[idx] / (np.pi / N_BINS)
         k0 = np.floor(pos)
-        a = (pos - k0).astype(np.float32)
+        a = (pos - k0).astype(np.float32, copy=False)
         omega = 2 * np.pi / spacing_px
         prof = np.zeros(idx.size, dtype=np.float32)
         for kk, wk in ((k0, 1 - a), (k0 + 1, a)):  # two nearest fixed orientations
             ang = kk * (np.pi / N_BINS)  # bin N_BINS is angle pi: the same wave as bin 0
             ph = omega * (xw * np.cos(ang) + yw * np.sin(ang))
-            prof += wk * np.maximum(np.cos(ph), 0.0).astype(np.float32) ** PROFILE_POWER
+            prof += wk * np.maximum(np.cos(ph), 0.0).astype(np.float32, copy=False) ** PROFILE_POWER
         height[idx] = -amp.reshape(-1)[idx] * prof
     return TileWrinkles(
         height=height.reshape(S, S),
         stretch=smoothstep(expa, *EXPANSION_RANGE) * atlas.covered,
-        compression=comp.astype(np.float32),
+        compression=comp.astype(np.float32, copy=False),
         direction=direction,
     )
 
@@ -202,4 +202,4 @@ def expression_textures(base, wr: TileWrinkles | None):
     shade = (1.0 + 0.06 * wr.stretch) * pore_alb * (1.0 + DARKENING_PER_CM * wr.height)
     albedo = base.albedo * np.clip(shade, 0.05, None)[..., None]
     disp = base.displacement + base.pores * keep + wr.height
-    return albedo.astype(np.float32), disp.astype(np.float32)
+    return albedo.astype(np.float32, copy=False), disp.astype(np.float32, copy=False)
