@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from stages.errors import InputError
-from stages.imageio import image_info, read_image, write_image, write_preview_png
+from stages.imageio import BackgroundWriter, image_info, read_image, write_image, write_preview_png
 
 from .core import clean_textures, coarse_mask, fine_mask, keep_weight
 from .params import CleanParams
@@ -335,36 +335,37 @@ def run_clean_textures(
     od = tile_paths(out_displacement, "cleaned displacement outputs", tiles)
     size = _image_size(ea[tiles[0]])
     stats, rows = {}, []
-    for t in tiles:
-        expr_a = _read_albedo(ea[t], size)
-        expr_d = _read_displacement(ed[t], size)
-        clean_a = _read_albedo(ca[t], size)
-        clean_d = _read_displacement(cd[t], size)
-        coarse_m = read_mask(co[t], size)
-        fine_m = read_mask(fi[t], size) > 0.5
-        cov = None if cv is None else read_mask(cv[t], size) > 0.5
-        w = keep_weight(coarse_m, fine_m, cov, p.feather_px)
-        out_a, out_d = clean_textures(
-            expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px, weight=w
-        )
-        write_image(oa[t], out_a)
-        write_image(od[t], out_d)
-        stats[t] = {
-            "replaced_fraction": float(1.0 - w.mean()),
-            "fine_texels": int(fine_m.sum()),
-            "uncovered_texels": 0 if cov is None else int((~cov).sum()),
-        }
-        progress(
-            f"clean tile {t}: {stats[t]['replaced_fraction']:.1%} from the clean neutral, "
-            f"{stats[t]['fine_texels']} fine-mask texels, "
-            f"{stats[t]['uncovered_texels']} uncovered -> {oa[t]}, {od[t]}"
-        )
-        if preview_png is not None:
-            s = preview_size
-            panel = np.repeat(_small(w, s)[..., :1], 3, axis=2)
-            panel = _overlay(panel, _small(fine_m.astype(np.float32), s)[..., 0])
-            rows.append(np.concatenate([_small(expr_a, s), panel, _small(out_a, s)], 1))
-        del expr_a, expr_d, clean_a, clean_d, out_a, out_d, w
+    with BackgroundWriter(pending=2) as writer:  # encoding overlaps the next tile's work
+        for t in tiles:
+            expr_a = _read_albedo(ea[t], size)
+            expr_d = _read_displacement(ed[t], size)
+            clean_a = _read_albedo(ca[t], size)
+            clean_d = _read_displacement(cd[t], size)
+            coarse_m = read_mask(co[t], size)
+            fine_m = read_mask(fi[t], size) > 0.5
+            cov = None if cv is None else read_mask(cv[t], size) > 0.5
+            w = keep_weight(coarse_m, fine_m, cov, p.feather_px)
+            out_a, out_d = clean_textures(
+                expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px, weight=w
+            )
+            writer.write(oa[t], out_a)
+            writer.write(od[t], out_d)
+            stats[t] = {
+                "replaced_fraction": float(1.0 - w.mean()),
+                "fine_texels": int(fine_m.sum()),
+                "uncovered_texels": 0 if cov is None else int((~cov).sum()),
+            }
+            progress(
+                f"clean tile {t}: {stats[t]['replaced_fraction']:.1%} from the clean neutral, "
+                f"{stats[t]['fine_texels']} fine-mask texels, "
+                f"{stats[t]['uncovered_texels']} uncovered -> {oa[t]}, {od[t]}"
+            )
+            if preview_png is not None:
+                s = preview_size
+                panel = np.repeat(_small(w, s)[..., :1], 3, axis=2)
+                panel = _overlay(panel, _small(fine_m.astype(np.float32), s)[..., 0])
+                rows.append(np.concatenate([_small(expr_a, s), panel, _small(out_a, s)], 1))
+            del expr_a, expr_d, clean_a, clean_d, out_a, out_d, w
     if preview_png is not None:
         write_preview_png(preview_png, np.concatenate(rows, 0))
     return {"params": p.as_dict(), "tiles": stats}
