@@ -148,7 +148,7 @@ def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
     if array.ndim == 2:
         array = array[:, :, None]
     array = array.reshape(h, w, nch)
-    if is_float:
+    if is_float and not _all_finite(array):
         bad = ~np.isfinite(array)
         if bad.any():
             r, c, ch = np.argwhere(bad)[0]
@@ -158,6 +158,13 @@ def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
                 path,
             )
     return np.ascontiguousarray(array)
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """No NaN or infinity in ``a``, without a full-size temporary (min and max propagate NaN)."""
+    if a.size == 0 or not np.issubdtype(a.dtype, np.inexact):
+        return True
+    return bool(np.isfinite(a.min()) and np.isfinite(a.max()))
 
 
 def _as_hwc(array) -> np.ndarray:
@@ -182,7 +189,7 @@ def _as_hwc(array) -> np.ndarray:
         return a.astype(np.float32)
     if a.dtype != np.float32:
         a = a.astype(np.float64)
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise ValueError("image array holds NaN or infinite values")
     return a
 

@@ -331,6 +331,10 @@ def clean_textures(
         raise ValueError(f"clean_textures inputs differ in size: {sorted(shapes)}")
     w = keep_weight(coarse, fine, coverage, feather_px) if weight is None else weight
     ca = np.asarray(clean_albedo, np.float32)
-    albedo = ca + w[..., None] * (np.asarray(expr_albedo, np.float32) - ca)
-    displacement = cd + w * (ed - cd)
+    albedo = np.asarray(expr_albedo, np.float32) - ca  # in place from here: bounded memory
+    albedo *= w[..., None]
+    albedo += ca
+    displacement = ed - cd
+    displacement *= w
+    displacement += cd
     return albedo, displacement

@@ -345,9 +345,11 @@ def run_clean_textures(
             fine_m = read_mask(fi[t], size) > 0.5
             cov = None if cv is None else read_mask(cv[t], size) > 0.5
             w = keep_weight(coarse_m, fine_m, cov, p.feather_px)
+            raw_small = None if preview_png is None else _small(expr_a, preview_size)
             out_a, out_d = clean_textures(
                 expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px, weight=w
             )
+            del expr_a, expr_d, clean_a, clean_d  # before the writes queue: bounded memory
             writer.write(oa[t], out_a)
             writer.write(od[t], out_d)
             stats[t] = {
@@ -364,8 +366,8 @@ def run_clean_textures(
                 s = preview_size
                 panel = np.repeat(_small(w, s)[..., :1], 3, axis=2)
                 panel = _overlay(panel, _small(fine_m.astype(np.float32), s)[..., 0])
-                rows.append(np.concatenate([_small(expr_a, s), panel, _small(out_a, s)], 1))
-            del expr_a, expr_d, clean_a, clean_d, out_a, out_d, w
+                rows.append(np.concatenate([raw_small, panel, _small(out_a, s)], 1))
+            del out_a, out_d, w
     if preview_png is not None:
         write_preview_png(preview_png, np.concatenate(rows, 0))
     return {"params": p.as_dict(), "tiles": stats}

@@ -123,7 +123,8 @@ def main():
         t1 = time.perf_counter()
         if args.jobs > 1:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(args.jobs, mp_context=ctx) as pool:
+            # one fresh process per job, as Snakemake starts one per job
+            with ProcessPoolExecutor(args.jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
                 list(pool.map(clean_one, [root] * args.expressions, range(args.expressions)))
         else:
             for e in range(args.expressions):
