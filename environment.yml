@@ -17,5 +17,7 @@ dependencies:
       - OpenImageIO==3.0.21.0
       - opencv-contrib-python-headless==4.11.0.86
       - bpy==5.0.1
+      - snakemake-executor-plugin-slurm==1.4.0
+      - snakemake-executor-plugin-slurm-jobstep==0.3.0
       - pytest==9.2.0
       - ruff==0.17.7

@@ -18,8 +18,8 @@ rule tension_atlas:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=2000,
-        runtime=10,
+        mem_mb=mem_request(1000),
+        runtime=runtime_request(5),
     group:
         "atlas"
     script:
@@ -40,7 +40,9 @@ rule summarize_atlas:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=1000,
-        runtime=5,
+        mem_mb=mem_request(500),
+        runtime=runtime_request(5),
+    group:
+        "atlas"
     script:
         "../scripts/summarize_atlas.py"

@@ -17,8 +17,8 @@ rule coarse_mask:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=2000,
-        runtime=10,
+        mem_mb=mem_request(500, 100),
+        runtime=runtime_request(5, 0.5),
     script:
         "../scripts/coarse_mask.py"
 
@@ -47,8 +47,10 @@ rule fine_mask:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=3000,
-        runtime=10,
+        mem_mb=mem_request(500, 100),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "wrinkles"
     script:
         "../scripts/fine_mask.py"
 
@@ -81,7 +83,9 @@ rule clean_textures:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=3000,
-        runtime=10,
+        mem_mb=mem_request(500, 100),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "wrinkles"
     script:
         "../scripts/clean_textures.py"

@@ -1,4 +1,5 @@
 # Config validation, helpers and wildcard constraints shared by every rule file.
+import math
 import os
 import re
 import sys
@@ -214,6 +215,9 @@ def wrinkle_outputs():
 
 
 VARIANTS = list(config["render_shards"]["variants"])
+#: Wall time of one render shard: the demo renders take ~5 s each (192 px, 12 samples, 2 threads,
+#: under load); half a minute per image and variant keeps headroom for larger scenes.
+RENDER_MINUTES = 10 + config["render_shards"]["images_per_shard"] * len(VARIANTS) / 2
 
 
 def render_textures(wildcards):
@@ -249,3 +253,30 @@ def all_outputs():
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
         *render_outputs(),
     ]
+
+
+# ----------------------------------------------------------------------------- resources
+# What each job asks a cluster for (workflow/profiles/slurm; a local run only uses threads and
+# checks mem_mb against --resources). Peak memory and wall time were measured on the demo
+# (benchmarks/ and README "Running on a SLURM cluster"); the requests keep headroom, grow with
+# the texels per map where a stage holds whole textures, and double on a retry (`attempt`), so a
+# job that SLURM killed for memory or time asks for more the next time.
+MEGATEXELS = TEXTURE_SIZE**2 * len(TILES) / 2**20
+
+
+def mem_request(base_mb, per_megatexel_mb=0):
+    """Resource function: ``base_mb + per_megatexel_mb * MEGATEXELS`` MB, times the attempt."""
+
+    def mem_mb(wildcards, attempt):
+        return int((base_mb + per_megatexel_mb * MEGATEXELS) * attempt)
+
+    return mem_mb
+
+
+def runtime_request(base_min, per_megatexel_min=0):
+    """Resource function: wall-time request in minutes, times the attempt."""
+
+    def runtime(wildcards, attempt):
+        return int(math.ceil((base_min + per_megatexel_min * MEGATEXELS) * attempt))
+
+    return runtime

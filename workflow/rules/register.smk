@@ -23,7 +23,9 @@ rule register_scan:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=6000,
-        runtime=30,
+        mem_mb=mem_request(1500, 250),
+        runtime=runtime_request(15, 2),
+    group:
+        "register"
     script:
         "../scripts/register_scan.py"

@@ -22,7 +22,10 @@ rule render_shard:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=4000,
-        runtime=60,
+        mem_mb=mem_request(2000, 100),
+        runtime=runtime_request(RENDER_MINUTES),
+    # a render shard is long and writes many files: on a failure (a lost node, a job killed for
+    # memory or time, a storage hiccup) it is retried twice, asking for more memory and time
+    retries: 2
     script:
         "../scripts/render_shard.py"

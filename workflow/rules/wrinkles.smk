@@ -20,8 +20,10 @@ rule tension_maps:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=4000,
-        runtime=20,
+        mem_mb=mem_request(500, 100),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "wrinkles"
     wildcard_constraints:
         identity=one_of(EXPRESSION_IDENTITIES),
     script:
@@ -53,8 +55,10 @@ rule aggregate_wrinkles:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=4000,
-        runtime=20,
+        mem_mb=mem_request(1000, 150),
+        runtime=runtime_request(5, 1),
+    group:
+        "wrinkles"
     wildcard_constraints:
         identity=one_of(EXPRESSION_IDENTITIES),
     script:
@@ -84,8 +88,10 @@ checkpoint select_graft_source:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=2000,
-        runtime=10,
+        mem_mb=mem_request(500, 50),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "graft_select"
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
     script:
@@ -113,8 +119,10 @@ rule graft_wrinkles:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=3000,
-        runtime=10,
+        mem_mb=mem_request(500, 100),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "graft"
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
     script:
