@@ -109,6 +109,16 @@ def sacct_jobs(run_id: str) -> list[dict]:
     return [dict(zip(keys, line.split("|"), strict=True)) for line in out.splitlines() if line]
 
 
+def megabytes(size: str) -> float:
+    """A SLURM memory size (``2000M``, ``22899``, ``4G``, ``1.5Gn``) in MB."""
+    match = re.fullmatch(r"([\d.]+)([KMGT]?)[nc+]?", size.strip())
+    assert match, f"not a SLURM memory size: {size!r}"
+    return (
+        float(match.group(1))
+        * {"K": 1 / 1024, "": 1, "M": 1, "G": 1024, "T": 1024**2}[match.group(2)]
+    )
+
+
 @pytest.mark.slow
 @pytest.mark.slurm
 def test_slurm_run_equals_local_run(tmp_path, slurm_cluster, monkeypatch):
@@ -133,6 +143,13 @@ def test_slurm_run_equals_local_run(tmp_path, slurm_cluster, monkeypatch):
     assert sorted(j["id"] for j in jobs) == sorted(submitted)
     assert {j["comment"] for j in jobs} == SUBMISSIONS, jobs
     assert all(j["state"] == "COMPLETED" for j in jobs), jobs
+    # each job asked for its rule's memory (without --mem SLURM gives a job the whole node) and
+    # the group job for two CPUs: its two atlas jobs side by side (--cores 2)
+    node = subprocess.run(["sinfo", "-h", "-o", "%m"], capture_output=True, text=True, timeout=30)
+    assert all(megabytes(j["mem"]) < megabytes(node.stdout.split()[0]) for j in jobs), jobs
+    cpus = {j["comment"]: int(j["cpus"]) for j in jobs}
+    assert cpus["rule_atlas_summarize_atlas_tension_atlas"] == 2, jobs
+    assert cpus["rule_build_face_model"] == 1, jobs
     logs = {p.stem for p in (runs["slurm"] / ".snakemake" / "slurm_logs").rglob("*.log")}
     assert logs == set(submitted)
 

@@ -18,7 +18,7 @@ rule tension_atlas:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(1000),
+        mem_mb=mem_request(500),
         runtime=runtime_request(5),
     group:
         "atlas"
@@ -40,7 +40,7 @@ rule summarize_atlas:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500),
+        mem_mb=mem_request(250),
         runtime=runtime_request(5),
     group:
         "atlas"

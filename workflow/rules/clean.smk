@@ -17,7 +17,7 @@ rule coarse_mask:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 100),
+        mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     script:
         "../scripts/coarse_mask.py"
@@ -47,7 +47,7 @@ rule fine_mask:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 100),
+        mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
     group:
         "wrinkles"
@@ -83,7 +83,7 @@ rule clean_textures:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 100),
+        mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
     group:
         "wrinkles"

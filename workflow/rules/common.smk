@@ -257,18 +257,22 @@ def all_outputs():
 
 # ----------------------------------------------------------------------------- resources
 # What each job asks a cluster for (workflow/profiles/slurm; a local run only uses threads and
-# checks mem_mb against --resources). Peak memory and wall time were measured on the demo
-# (benchmarks/ and README "Running on a SLURM cluster"); the requests keep headroom, grow with
-# the texels per map where a stage holds whole textures, and double on a retry (`attempt`), so a
-# job that SLURM killed for memory or time asks for more the next time.
+# checks mem_mb against --resources). From the peak memory and wall time measured at two texture
+# sizes (README, "Running on a SLURM cluster"), with headroom: a base plus a part per megatexel
+# of one map (all skin tiles) where a stage holds whole textures, times the attempt (twice on the
+# first retry), so a job that SLURM killed for memory or time asks for more the next time.
 MEGATEXELS = TEXTURE_SIZE**2 * len(TILES) / 2**20
+#: Snakemake itself inside a cluster job: the sbatch wrapper and the job step each run a
+#: Snakemake process (about 430 MB resident each, by sacct's MaxRSS on the test cluster).
+SNAKEMAKE_JOB_MB = 1000
 
 
 def mem_request(base_mb, per_megatexel_mb=0):
-    """Resource function: ``base_mb + per_megatexel_mb * MEGATEXELS`` MB, times the attempt."""
+    """Resource function: the stage's ``base_mb + per_megatexel_mb * MEGATEXELS`` MB times the
+    attempt, plus Snakemake's own processes in the job."""
 
     def mem_mb(wildcards, attempt):
-        return int((base_mb + per_megatexel_mb * MEGATEXELS) * attempt)
+        return int(SNAKEMAKE_JOB_MB + (base_mb + per_megatexel_mb * MEGATEXELS) * attempt)
 
     return mem_mb
 

@@ -14,7 +14,7 @@ rule build_face_model:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(2000),
+        mem_mb=mem_request(500),
         runtime=runtime_request(10),
     script:
         "../scripts/build_face_model.py"

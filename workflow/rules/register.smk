@@ -23,7 +23,7 @@ rule register_scan:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(1500, 250),
+        mem_mb=mem_request(1200, 250),
         runtime=runtime_request(15, 2),
     group:
         "register"

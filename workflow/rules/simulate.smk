@@ -20,7 +20,7 @@ rule simulate_scans:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(1000, 300),
+        mem_mb=mem_request(500, 300),
         runtime=runtime_request(10, 1),
     script:
         "../scripts/simulate_scans.py"

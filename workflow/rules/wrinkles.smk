@@ -20,7 +20,7 @@ rule tension_maps:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 100),
+        mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     group:
         "wrinkles"
@@ -55,7 +55,7 @@ rule aggregate_wrinkles:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=mem_request(1000, 150),
+        mem_mb=mem_request(500, 150),
         runtime=runtime_request(5, 1),
     group:
         "wrinkles"
@@ -88,7 +88,7 @@ checkpoint select_graft_source:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 50),
+        mem_mb=mem_request(250, 50),
         runtime=runtime_request(5, 0.5),
     group:
         "graft_select"
@@ -119,7 +119,7 @@ rule graft_wrinkles:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(500, 100),
+        mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     group:
         "graft"
