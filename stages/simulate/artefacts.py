@@ -118,7 +118,9 @@ def artefact_layers(
             y0, y1 = max(0, int(y - 3 * r)), min(S, int(y + 3 * r) + 1)
             x0, x1 = max(0, int(x - 3 * r)), min(S, int(x + 3 * r) + 1)
             gy, gx = np.mgrid[y0:y1, x0:x1]
-            blob = np.exp(-((gy - y) ** 2 + (gx - x) ** 2) / (2 * r * r)).astype(np.float32, copy=False)
+            blob = np.exp(-((gy - y) ** 2 + (gx - x) ** 2) / (2 * r * r)).astype(
+                np.float32, copy=False
+            )
             blobs[y0:y1, x0:x1] = np.maximum(blobs[y0:y1, x0:x1], blob)
     specular = (blobs > 0.15) & covered
 
@@ -127,12 +129,16 @@ def artefact_layers(
     hair_rgb = identity.hair_colour.astype(np.float32, copy=False)
     # strand colours per scan: their count varies (moved strands), so they must not shift the
     # identity stream that draws the speckle values below
-    raw_a[strands] = hair_rgb * scan_g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(np.float32, copy=False)
+    raw_a[strands] = hair_rgb * scan_g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(
+        np.float32, copy=False
+    )
     raw_d[strands] += 0.02
     raw_a[stubble] *= 0.35
     raw_d[stubble] += 0.004
     n_sp = int(speckle.sum())
-    raw_a[speckle] = g.uniform(0.0, 1.0, (n_sp, 1)).astype(np.float32, copy=False) * np.ones(3, np.float32)
+    raw_a[speckle] = g.uniform(0.0, 1.0, (n_sp, 1)).astype(np.float32, copy=False) * np.ones(
+        3, np.float32
+    )
     raw_d[speckle] += g.normal(0.0, 0.03, n_sp).astype(np.float32, copy=False)
     raw_a[specular] += (0.6 * blobs[specular])[:, None]
     raw_d[specular] += (0.004 * blobs[specular]).astype(np.float32, copy=False)

@@ -227,7 +227,9 @@ def tile_base(
     del pore_seed
     density = 0.6 + 0.4 * smoothstep(hockey, 0.2, 0.8)  # more pores on the face (nose, cheeks)
     pores = (-0.004 * np.clip(pore_shape, 0, 1.5) * density).astype(np.float32, copy=False)
-    pore_albedo = (1.0 + pores * np.float32(0.6 * 0.12 / 0.004)).astype(np.float32, copy=False)  # <= 11 %
+    pore_albedo = (1.0 + pores * np.float32(0.6 * 0.12 / 0.004)).astype(
+        np.float32, copy=False
+    )  # <= 11 %
     return TileBase(
         albedo=np.clip(albedo, 0.005, 1.0).astype(np.float32, copy=False),
         displacement=disp.astype(np.float32, copy=False),
