@@ -91,6 +91,17 @@ def clean_one(root: Path, e: int) -> None:
         [root / "out" / f"e{e}" / "displacement.1001.exr"],
         preview_png=root / "out" / f"e{e}" / "preview.png", progress=lambda *_: None,
     )  # fmt: skip
+    return vm_hwm_mib()
+
+
+def vm_hwm_mib() -> float:
+    """This process's own peak RSS (VmHWM), MiB. Unlike ``ru_maxrss`` of children, which
+    carries the forking parent's peak across ``exec``, it counts only the job itself."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
 
 
 def main():
@@ -125,17 +136,18 @@ def main():
             ctx = multiprocessing.get_context("spawn")
             # one fresh process per job, as Snakemake starts one per job
             with ProcessPoolExecutor(args.jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
-                list(pool.map(clean_one, [root] * args.expressions, range(args.expressions)))
+                job_peaks = list(
+                    pool.map(clean_one, [root] * args.expressions, range(args.expressions))
+                )
         else:
-            for e in range(args.expressions):
-                clean_one(root, e)
+            job_peaks = [clean_one(root, e) for e in range(args.expressions)]
         t_clean = time.perf_counter() - t1
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        rss_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         if args.jobs > 1:
+            top = max(job_peaks)
             print(
-                f"cleaning jobs: {args.jobs} concurrent processes, largest job peak rss "
-                f"{rss_child:.0f} MiB (all jobs together at most {args.jobs * rss_child:.0f} MiB)"
+                f"cleaning jobs: {args.jobs} concurrent processes, largest job peak (VmHWM) "
+                f"{top:.0f} MiB (all jobs together at most {args.jobs * top:.0f} MiB)"
             )
         print(
             f"{args.size} px, {args.expressions} expressions: fine mask {t_fine:.2f} s, "
