@@ -18,6 +18,7 @@ include: "workflow/rules/simulate.smk"
 include: "workflow/rules/register.smk"
 include: "workflow/rules/clean.smk"
 include: "workflow/rules/wrinkles.smk"
+include: "workflow/rules/pool.smk"
 include: "workflow/rules/render.smk"
 
 

@@ -2,13 +2,57 @@
 
 A stage never leaves a half-written file that a rerun would trust: it writes to a temporary
 name in the destination folder and renames it into place only once the write succeeded.
+A process killed mid-write (SIGKILL, power loss) cannot clean up after itself; the next write
+of the same destination removes what it left (:func:`partial_path`, :func:`remove_stale_partials`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
+
+#: Length and alphabet of the random part ``tempfile.mkstemp`` puts in a name.
+_RANDOM = r"[a-z0-9_]{8}"
+
+
+def partial_path(path) -> str:
+    """A new, empty temporary file beside ``path``: ``.<stem>.<random>.partial<ext>``.
+
+    Stale temporaries of the same destination (left by a killed writer) are removed first. Only
+    one job writes a given destination at a time (Snakemake guarantees it for declared outputs),
+    so a stale name is never a live writer's.
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    remove_stale_partials(path)
+    stem, ext = os.path.splitext(os.path.basename(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{ext}", dir=folder)
+    os.close(fd)
+    return tmp
+
+
+def remove_stale_partials(path) -> list:
+    """Remove the temporaries that :func:`partial_path` made for ``path``; return their names.
+
+    Matches exactly ``.<stem>.<8 random characters>.partial<ext>``, so the temporaries of
+    another file in the same folder (``albedo.1001.exr`` beside ``albedo.exr``) are kept.
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(path))
+    pattern = re.compile(rf"\.{re.escape(stem)}\.{_RANDOM}\.partial{re.escape(ext)}")
+    try:
+        names = os.listdir(folder)
+    except FileNotFoundError:
+        return []
+    removed = [n for n in names if pattern.fullmatch(n)]
+    for name in removed:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(os.path.join(folder, name))
+    return removed
 
 
 @contextlib.contextmanager
@@ -17,15 +61,10 @@ def atomic_path(path):
 
     The temporary file keeps the destination's extension (so format-sniffing writers such as
     OpenImageIO pick the right format). On any exception it is removed and ``path`` is left
-    untouched.
+    untouched; temporaries of ``path`` left by a killed earlier writer are removed first.
     """
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    base = os.path.basename(path)
-    stem, ext = os.path.splitext(base)
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{ext}", dir=folder)
-    os.close(fd)
+    tmp = partial_path(path)
     try:
         yield tmp
         os.replace(tmp, path)

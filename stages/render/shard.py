@@ -227,6 +227,29 @@ def _stage_udim(maps: dict, folder: str) -> dict:
     return out
 
 
+def remove_stale_partials(out_dir, shard_name: str, variants) -> list:
+    """Remove what a killed render of this shard left: partial and old shard folders, staging.
+
+    ``<variant>/.<shard>.partial-<pid>``, ``<variant>/<shard>.old-<pid>`` and
+    ``.textures-<shard>-<pid>`` of any process id (one job renders a shard at a time). Returns
+    the removed paths.
+    """
+    out_dir = os.fspath(out_dir)
+    wanted = [(out_dir, f".textures-{shard_name}-")]
+    wanted += [(os.path.join(out_dir, v), f".{shard_name}.partial-") for v in variants]
+    wanted += [(os.path.join(out_dir, v), f"{shard_name}.old-") for v in variants]
+    removed = []
+    for folder, prefix in wanted:
+        if not os.path.isdir(folder):
+            continue
+        for name in os.listdir(folder):
+            if name.startswith(prefix) and name[len(prefix) :].isdigit():
+                path = os.path.join(folder, name)
+                shutil.rmtree(path, ignore_errors=True)
+                removed.append(path)
+    return removed
+
+
 def _replace_dir(tmp: str, final: str) -> None:
     old = None
     if os.path.exists(final):
@@ -322,6 +345,7 @@ def render_shard(
     ]
     out_dir = os.fspath(out_dir)
     shard_name = str(int(shard)) if shard_name is None else str(shard_name)
+    remove_stale_partials(out_dir, shard_name, variants)
     tmp_dirs = {}
     for v in variants:
         parent = os.path.join(out_dir, v)
@@ -466,7 +490,9 @@ def _render_images(
             "camera_convention": "OpenCV: x right, y down, z forward; pixel (0,0) is the "
             "top-left corner of the top-left pixel",
             "depth": "camera-space z in model units (cm); 0 = background",
-            "config": cfg,
+            # the scene settings; not the thread count, which follows --cores and must not
+            # change the outputs (same config, same bytes at any core count)
+            "config": {k: val for k, val in cfg.items() if k != "threads"},
         }
         write_text(os.path.join(d, "manifest.json"), json.dumps(manifest, indent=1))
     return {"seconds": seconds, "indices": indices}

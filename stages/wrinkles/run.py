@@ -13,7 +13,6 @@ import contextlib
 import hashlib
 import json
 import os
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -22,7 +21,7 @@ import numpy as np
 from stages.errors import InputError
 from stages.facemodel import FaceModel, load
 from stages.imageio import srgb_to_linear, write_image, write_preview_png
-from stages.io import write_text
+from stages.io import partial_path, write_text
 from stages.tension import TensionParams
 from stages.uvraster import tension_preview
 
@@ -93,11 +92,7 @@ def staged_writes():
 
     def stage(path):
         path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        os.makedirs(folder, exist_ok=True)
-        stem, ext = os.path.splitext(os.path.basename(path))
-        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{ext}", dir=folder)
-        os.close(fd)
+        tmp = partial_path(path)  # also removes temporaries a killed earlier run left
         staged.append((tmp, path))
         return tmp
 

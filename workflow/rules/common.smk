@@ -216,7 +216,7 @@ def wrinkle_outputs():
 VARIANTS = list(config["render_shards"]["variants"])
 
 
-def render_textures(wildcards):
+def render_pool_files():
     """Every textured identity's clean neutral and wrinkle maps (the render pool)."""
     files = []
     for identity in IDENTITIES:
@@ -224,6 +224,16 @@ def render_textures(wildcards):
         files += clean_neutral("displacement")(type("W", (), {"identity": identity}))
         files += [f"results/wrinkles/{identity}/{m}.{tile}.exr" for m in MAP_NAMES for tile in TILES]
     return sorted(set(files))
+
+
+def render_textures(wildcards):
+    """A render shard's texture input: the pool listing, which depends on every pool texture.
+
+    One file per shard instead of the whole pool keeps the DAG small (paper scale: 1,000
+    shards x 1,040 textures were a million file nodes); reruns are the same, since a changed
+    texture or identity list rewrites the listing.
+    """
+    return "results/renders/texture_pool.json"
 
 
 def render_outputs():

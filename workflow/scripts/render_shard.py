@@ -6,32 +6,14 @@ import sys
 sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
 
 from stages.logs import stage_run  # noqa: E402
+from stages.pool import texture_pool  # noqa: E402
 from stages.render import render_shard  # noqa: E402  (imports bpy first)
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0]) as progress:
     item = sm.wildcards.scatteritem  # "3-of-8"
     index, count = (int(x) for x in item.split("-of-"))
-    root, tiles = sm.params.scan_root, list(sm.params.tiles)
-    textures = {}
-    for identity in sm.params.identities:
-        neutral = os.path.join(root, identity, "neutral")
-        wr = f"results/wrinkles/{identity}"
-        textures[identity] = {
-            "neutral_albedo": {t: os.path.join(neutral, f"clean_albedo.{t}.exr") for t in tiles},
-            "neutral_displacement": {
-                t: os.path.join(neutral, f"clean_displacement.{t}.exr") for t in tiles
-            },
-            **{
-                m: {t: os.path.join(wr, f"{m}.{t}.exr") for t in tiles}
-                for m in (
-                    "compressed_albedo",
-                    "compressed_displacement",
-                    "expanded_albedo",
-                    "expanded_displacement",
-                )
-            },  # fmt: skip
-        }
+    textures = texture_pool(sm.params.identities, sm.params.scan_root, list(sm.params.tiles))
     config = dict(sm.params.render)
     config.setdefault("tension", dict(sm.params.tension))
     config["threads"] = config.get("threads") or sm.threads

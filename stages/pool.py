@@ -1,0 +1,69 @@
+"""The render texture pool: every textured identity's neutral and wrinkle-map files.
+
+Render shards read the same pool. Listing it once (:func:`write_pool`, the ``list_render_pool``
+rule) and giving each shard that one file as its input, instead of every texture, keeps the
+DAG small: at the paper's scale (208 identities, 1,000 shards) the per-shard texture inputs
+were about a million file nodes and most of a four-minute dry run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+from stages.errors import InputError
+from stages.io import write_text
+
+#: Wrinkle maps of an identity, ``results/wrinkles/{identity}/{name}.{tile}.exr``.
+MAP_NAMES = (
+    "compressed_albedo",
+    "compressed_displacement",
+    "expanded_albedo",
+    "expanded_displacement",
+)
+
+
+def texture_pool(identities, scan_root, tiles, wrinkles_root="results/wrinkles") -> dict:
+    """``{identity: {kind: {tile: path}}}`` with the kinds of ``stages.render.TEXTURE_KINDS``.
+
+    The neutral textures are the artist-clean ones of the scan library
+    (``<scan_root>/<identity>/neutral/clean_{albedo,displacement}.<tile>.exr``).
+    """
+    pool = {}
+    for identity in identities:
+        neutral = os.path.join(scan_root, identity, "neutral")
+        wr = os.path.join(wrinkles_root, identity)
+        pool[identity] = {
+            "neutral_albedo": {t: os.path.join(neutral, f"clean_albedo.{t}.exr") for t in tiles},
+            "neutral_displacement": {
+                t: os.path.join(neutral, f"clean_displacement.{t}.exr") for t in tiles
+            },
+            **{m: {t: os.path.join(wr, f"{m}.{t}.exr") for t in tiles} for m in MAP_NAMES},
+        }
+    return pool
+
+
+def write_pool(
+    path, identities, scan_root, tiles, wrinkles_root="results/wrinkles", progress=print
+):
+    """Check that every pool file exists and write the pool with file sizes as JSON.
+
+    Raises
+    ------
+    InputError
+        A texture of the pool is missing (named).
+    """
+    pool = texture_pool(identities, scan_root, tiles, wrinkles_root)
+    sizes = {}
+    for kinds in pool.values():
+        for by_tile in kinds.values():
+            for p in by_tile.values():
+                if not os.path.isfile(p):
+                    raise InputError("render pool texture does not exist", p)
+                sizes[p] = os.path.getsize(p)
+    doc = {"identities": list(pool), "tiles": [int(t) for t in tiles], "textures": pool,
+           "bytes": sizes}  # fmt: skip
+    write_text(path, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    progress(f"render pool: {len(pool)} identities, {len(sizes)} files, "
+             f"{sum(sizes.values()) / 2**20:.1f} MiB")  # fmt: skip
+    return doc
