@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 from stages.errors import InputError
+
+#: Identity and expression names (the DAG's wildcard constraints in workflow/rules/common.smk).
+IDENTITY_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_\-]*")
 
 
 def ict_index_path(model_cfg: dict) -> str:
@@ -70,6 +74,15 @@ def posed_expressions(config: dict) -> dict:
 
     scans = config["scans"]
     posed = {**DEFAULT_POSED_EXPRESSIONS, **scans.get("posed", {})}
+    names = list(scans["expressions"])
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"config scans.expressions lists {', '.join(map(repr, twice))} twice")
+    if scans["expression_identities"] > scans["identities"]:
+        raise InputError(
+            f"config scans.expression_identities ({scans['expression_identities']}) is larger "
+            f"than scans.identities ({scans['identities']})"
+        )
     try:
         return check_sim_config(
             model_expression_names(config),
@@ -115,9 +128,26 @@ def identity_table(config: dict) -> list:
             for e in os.listdir(folder)
             if e not in ("neutral", "truth") and os.path.isdir(os.path.join(folder, e))
         )
+        for scan in [name, *expressions]:
+            if not IDENTITY_NAME.fullmatch(scan):
+                where = folder if scan == name else os.path.join(folder, scan)
+                raise InputError(
+                    f"folder name {scan!r} is not a valid identity or expression name (letters, "
+                    "digits, '_' and '-', starting with a letter or digit)",
+                    where,
+                )
         rows.append({"identity": name, "index": i, "expressions": expressions})
     if not rows:
         raise InputError("scan library holds no identity folders", root)
+    seen = {}
+    for row in rows:  # distinct on Linux, one folder on macOS/Windows and in most archives
+        other = seen.setdefault(row["identity"].lower(), row["identity"])
+        if other != row["identity"]:
+            raise InputError(
+                f"identity names {other!r} and {row['identity']!r} differ only in case "
+                "(duplicate identity)",
+                root,
+            )
     return rows
 
 

@@ -45,6 +45,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from stages.errors import InputError
+
 from .rows import ArrayRows, as_rows
 
 __all__ = ["DEFAULT_BLOCK_ROWS", "softmax_weights", "aggregate", "aggregate_rows"]
@@ -54,13 +56,17 @@ DEFAULT_BLOCK_ROWS = 64
 
 
 def check_temperature(temperature) -> float:
-    """A finite positive float, else ValueError."""
+    """A finite positive float, else InputError (a ValueError) naming wrinkles.temperature."""
     try:
         t = float(temperature)
     except (TypeError, ValueError):
-        raise ValueError(f"temperature must be a positive number, got {temperature!r}") from None
+        raise InputError(
+            f"wrinkles.temperature must be a positive number, got {temperature!r}"
+        ) from None
     if not math.isfinite(t) or t <= 0:
-        raise ValueError(f"temperature must be a positive finite number, got {temperature!r}")
+        raise InputError(
+            f"wrinkles.temperature must be a positive finite number, got {temperature!r}"
+        )
     return t
 
 
