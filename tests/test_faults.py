@@ -68,9 +68,13 @@ def build_all(work: Path):
     run_snakemake(work, "all", *CONFIG)
 
 
-def plan(work: Path, *args) -> tuple[dict, list]:
-    """Job counts and planned outputs of a dry run."""
-    proc = run_snakemake(work, *args, "-n", *CONFIG)
+def plan(work: Path, *args, overlay: str | None = None) -> tuple[dict, list]:
+    """Job counts and planned outputs of a dry run (``overlay``: YAML layered on the config)."""
+    config = CONFIG
+    if overlay is not None:
+        (work / "config" / "overlay.yaml").write_text(overlay)
+        config = (*CONFIG, "config/overlay.yaml")
+    proc = run_snakemake(work, *args, "-n", *config)
     out = proc.stdout + proc.stderr
     return planned_jobs(out), planned_outputs(out)
 
@@ -233,7 +237,7 @@ def test_stale_render_folders_are_removed(tmp_path):
 def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
     build_all(work)
     assert "Nothing to be done" in run_snakemake(work, "all", "-n", *CONFIG).stdout
-    jobs, outputs = plan(work, "all", "--config", "scans={identities: 3}")
+    jobs, outputs = plan(work, "all", overlay="scans:\n  identities: 3\n")
     # the new identity id002 (no expression scans: grafted), and the renders whose texture
     # pool is the identity list; no job of id000 or id001, no model, atlas or masks
     assert jobs == {
@@ -241,10 +245,11 @@ def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
         "register_scan": 1,
         "select_graft_source": 1,
         "graft_wrinkles": 1,
+        "list_render_pool": 1,
         "render_shard": 2,
         "all": 1,
     }
-    per_identity = [o for o in outputs if "renders" not in o]
+    per_identity = [o for o in outputs if "results/renders/" not in o]
     assert per_identity and all("id002" in o for o in per_identity)
 
 
@@ -253,18 +258,25 @@ def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
     [
         # the aggregation reads the temperature; the graft of id001 and the renders read maps
         (
-            "wrinkles={temperature: 0.1}",
-            {"aggregate_wrinkles": 1, "graft_wrinkles": 1, "render_shard": 2, "all": 1},
+            "wrinkles:\n  temperature: 0.1\n",
+            {
+                "aggregate_wrinkles": 1,
+                "graft_wrinkles": 1,
+                "list_render_pool": 1,
+                "render_shard": 2,
+                "all": 1,
+            },
         ),
-        ("render={resolution: 32, samples: 2}", {"render_shard": 2, "all": 1}),
+        ("render:\n  resolution: 32\n  samples: 2\n", {"render_shard": 2, "all": 1}),
     ],
+    ids=["wrinkles.temperature", "render.samples"],
 )
 def test_changing_one_parameter_reruns_only_dependent_jobs(work, override, expected):
     build_all(work)
-    jobs, _ = plan(work, "all", "--config", override)
+    jobs, _ = plan(work, "all", overlay=override)
     assert jobs == expected
     # with params left out of the rerun triggers, the same change plans nothing
     proc = run_snakemake(
-        work, "all", "-n", "--config", override, "--rerun-triggers", "mtime", "input", *CONFIG
+        work, "all", "-n", "--rerun-triggers", "mtime", "input", *CONFIG, "config/overlay.yaml"
     )
     assert "Nothing to be done" in proc.stdout + proc.stderr
