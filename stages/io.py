@@ -48,7 +48,8 @@ def remove_stale_partials(path) -> list:
         names = os.listdir(folder)
     except FileNotFoundError:
         return []
-    removed = [n for n in names if pattern.fullmatch(n)]
+    prefix = f".{stem}."
+    removed = [n for n in names if n.startswith(prefix) and pattern.fullmatch(n)]
     for name in removed:
         with contextlib.suppress(FileNotFoundError):
             os.remove(os.path.join(folder, name))

@@ -26,6 +26,7 @@ from stages.errors import InputError
 from tests.conftest import copy_workflow, run_snakemake
 
 S = 64  # texture size of the tiny data set
+QUIET = {"progress": lambda *_: None}
 
 
 @pytest.fixture(scope="module")
@@ -418,6 +419,15 @@ def _render_channels(c):
     return c.render_textures("compressed_displacement", channels=3)
 
 
+def _pool_missing_map(c):
+    from stages.pool import write_pool
+
+    out = c.out / "texture_pool.json"
+    # the clean neutrals exist (the library), ann's wrinkle maps were never made
+    call = lambda: write_pool(out, ["ann"], c.lib, [1001], c.root / "wrinkles", **QUIET)  # noqa: E731
+    return call, [out], c.root / "wrinkles" / "ann" / "compressed_albedo.1001.exr"
+
+
 def _config_unknown_expression(c):
     return (*c.config(scans={"expressions": ["smile", "smirk"]}), "smirk")
 
@@ -512,6 +522,8 @@ CASES = [
          r"(?i)does not exist|missing|cannot", _render_missing),
     Case("render-displacement-3-channels", "render", "compressed displacement with 3 channels",
          r"compressed_displacement texture must have 1 channel\(s\), found 3", _render_channels),
+    Case("render-pool-missing-map", "render", "an identity's wrinkle maps were never made",
+         r"render pool texture does not exist", _pool_missing_map),
     Case("config-unknown-expression", "config", "scans.expressions names 'smirk'",
          r"(?i)unknown.*smirk|smirk.*unknown", _config_unknown_expression),
     Case("config-duplicate-expression", "config", "scans.expressions lists smile twice",
