@@ -243,7 +243,7 @@ def main(argv=None):
         print("\n## Images (render, demo model, 128 px, 8 samples, variant full; 512 px maps)\n")
         print(f"Measured: one shard of {n} images, setup {r['setup']:.1f} s, "
               f"{r['per_image']:.2f} s per image, peak {r['maxrss_mb']:.0f} MB.\n")  # fmt: skip
-        print("| images | shards (100 per shard) | CPU time, s | how |")
+        print("| images | shards (100 per shard) | wall s (2 threads) | how |")
         print("|---|---|---|---|")
         for images in (n, 100, 1000, 100_000):
             shards = max(1, -(-images // 100))
