@@ -37,19 +37,21 @@ def partial_path(path) -> str:
 def remove_stale_partials(path) -> list:
     """Remove the temporaries that :func:`partial_path` made for ``path``; return their names.
 
-    Matches exactly ``.<stem>.<8 random characters>.partial<ext>``, so the temporaries of
-    another file in the same folder (``albedo.1001.exr`` beside ``albedo.exr``) are kept.
+    Matches exactly ``.<stem>.<8 random characters>.partial<ext>`` and the temporaries of
+    such a temporary (``..<stem>.<random>.partial.<random>.partial<ext>``: a writer that stages
+    a file and writes it through :func:`atomic_path`), so the temporaries of another file in
+    the same folder (``albedo.1001.exr`` beside ``albedo.exr``) are kept.
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     stem, ext = os.path.splitext(os.path.basename(path))
-    pattern = re.compile(rf"\.{re.escape(stem)}\.{_RANDOM}\.partial{re.escape(ext)}")
+    pattern = re.compile(rf"\.+{re.escape(stem)}(\.{_RANDOM}\.partial)+{re.escape(ext)}")
     try:
         names = os.listdir(folder)
     except FileNotFoundError:
         return []
-    prefix = f".{stem}."
-    removed = [n for n in names if n.startswith(prefix) and pattern.fullmatch(n)]
+    prefix = f"{stem}."
+    removed = [n for n in names if n.lstrip(".").startswith(prefix) and pattern.fullmatch(n)]
     for name in removed:
         with contextlib.suppress(FileNotFoundError):
             os.remove(os.path.join(folder, name))

@@ -210,10 +210,14 @@ def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
     target = tmp_path / "albedo.exr"
     stale = partial_path(target)
     other = partial_path(tmp_path / "albedo.1001.exr")  # another file's temporary: kept
+    nested = partial_path(stale)  # a staged temporary written through atomic_path
     Path(stale).write_bytes(b"half")
+    Path(nested).write_bytes(b"half")
     assert Path(stale).name.startswith(".albedo.") and stale.endswith(".partial.exr")
+    assert Path(nested).name.startswith("..albedo.")
     write_image(target, [[[0.5, 0.5, 0.5]]])
-    assert not os.path.exists(stale) and os.path.exists(other) and target.exists()
+    assert not os.path.exists(stale) and not os.path.exists(nested)
+    assert os.path.exists(other) and target.exists()
     assert remove_stale_partials(tmp_path / "albedo.1001.exr") == [Path(other).name]
 
 
