@@ -16,6 +16,10 @@ import tempfile
 #: Length and alphabet of the random part ``tempfile.mkstemp`` puts in a name.
 _RANDOM = r"[a-z0-9_]{8}"
 
+#: The process umask, read once at import (os.umask can only be read by setting it).
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 
 def partial_path(path) -> str:
     """A new, empty temporary file beside ``path``: ``.<stem>.<random>.partial<ext>``.
@@ -31,6 +35,7 @@ def partial_path(path) -> str:
     stem, ext = os.path.splitext(os.path.basename(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{ext}", dir=folder)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes it private; an output is an ordinary file
     return tmp
 
 

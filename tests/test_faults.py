@@ -221,6 +221,17 @@ def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
     assert remove_stale_partials(tmp_path / "albedo.1001.exr") == [Path(other).name]
 
 
+def test_atomic_outputs_get_ordinary_permissions(tmp_path):
+    """mkstemp makes private (0600) files; an output gets the mode of any new file (umask)."""
+    from stages.io import write_text
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert umask & 0o044 == 0, "the test needs a umask that lets group/others read"
+    write_text(tmp_path / "a.txt", "x")
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
 def test_stale_render_folders_are_removed(tmp_path):
     from stages.render.shard import remove_stale_partials
 
