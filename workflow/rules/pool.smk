@@ -1,6 +1,6 @@
 rule list_render_pool:
     input:
-        textures=render_pool_files(),
+        textures=lambda wildcards: render_pool_files(),
         code=stage_modules("pool"),
     output:
         "results/renders/texture_pool.json",
