@@ -1,0 +1,277 @@
+"""Evaluation of landmark models on test sets, with the paper's metrics.
+
+* :func:`test_sets` -- which test sets a config asks for and which of them can run here (the
+  held-out render shards of every variant; the menpo photos, the real-analog renders and the
+  user's 300W-winks / Pexels folders through the loaders of ``stages.evaluate.datasets`` and
+  ``stages.evaluate.analog``, imported lazily). A set that cannot run gets a reason that the
+  report prints ("menpo is not installed", "stages.evaluate.analog is not merged yet").
+* :func:`score` -- the metrics of one prediction on one set (:mod:`stages.evaluate.metrics`):
+  NME (inter-ocular), FR@10%, AUC@10%, eyelid point-to-polyline error and eye-opening error
+  on the closed eyes of blink and wink images (both normalised by the box diagonal).
+* :func:`evaluate_model` -- a checkpoint (or the dlib baseline) on every set: one CSV row per
+  set and the per-image NMEs (for the CED curves).
+
+Module import needs numpy only; torch is imported when a checkpoint is evaluated.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+
+import numpy as np
+
+from stages.errors import InputError
+from stages.evaluate import metrics as M
+from stages.evaluate.samples import LIDS, LandmarkSet
+
+#: Columns of a metrics row (one model on one set).
+COLUMNS = (
+    "model",
+    "set",
+    "images",
+    "nme",
+    "fr10",
+    "auc10",
+    "eyelid",
+    "eye_opening",
+    "closed_eyes",
+)
+
+#: External (non-render) test sets: name -> (module, function, keyword arguments, needs a path).
+EXTERNAL_SETS = {
+    "menpo": ("stages.evaluate.datasets", "menpo_set", {}, False),
+    "real_analog": ("stages.evaluate.analog", "analog_set", {}, True),
+    "300w_winks": ("stages.evaluate.datasets", "winks_300w_set", {}, True),
+    "pexels_blinks": ("stages.evaluate.datasets", "pexels_set", {"which": "blinks"}, True),
+    "pexels_winks": ("stages.evaluate.datasets", "pexels_set", {"which": "winks"}, True),
+}
+
+
+def _function_available(module: str, function: str) -> str | None:
+    """None when ``module.function`` can be imported, else the reason it cannot."""
+    try:
+        if importlib.util.find_spec(module) is None:
+            return f"{module} is not merged yet"
+        mod = importlib.import_module(module)
+    except Exception as exc:  # a loader module that fails to import is a skip, not a crash
+        return f"{module} does not import ({type(exc).__name__}: {exc})"
+    if not hasattr(mod, function):
+        return f"{module}.{function} does not exist yet"
+    return None
+
+
+def test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
+    """The test sets to evaluate and the skipped ones.
+
+    Parameters
+    ----------
+    sets_cfg : dict
+        Config ``evaluate.sets``: ``renders`` (bool), and per external set either a bool
+        (menpo) or a folder path (real_analog, 300w_winks, pexels_*), ``null``/false = off.
+    variants : list of str
+        Render variants (each gives a set ``renders_<variant>``).
+    test_items : list of str
+        The held-out scatter items (``"3-of-3"``).
+
+    Returns
+    -------
+    sets : dict name -> spec
+        ``{"kind": "renders", "folders": [...]}`` or ``{"kind": "external", "module",
+        "function", "kwargs", "path"}`` (JSON-serialisable, passed to the rule as params).
+    skipped : dict name -> reason
+    """
+    sets, skipped = {}, {}
+    if sets_cfg.get("renders", True):
+        for v in variants:
+            sets[f"renders_{v}"] = {
+                "kind": "renders",
+                "folders": [f"results/renders/{v}/{item}" for item in test_items],
+            }
+    for name, (module, function, kwargs, needs_path) in EXTERNAL_SETS.items():
+        value = sets_cfg.get(name)
+        if not value:
+            continue
+        path = value if needs_path else None
+        if needs_path and not isinstance(value, str):
+            skipped[name] = f"evaluate.sets.{name} must be a folder path"
+            continue
+        reason = _function_available(module, function)
+        if reason is None and name == "menpo" and importlib.util.find_spec("menpo") is None:
+            reason = "menpo is not installed (pip install -e '.[eval]')"
+        if reason is None and needs_path and name != "real_analog" and not os.path.isdir(path):
+            reason = f"folder {path} does not exist"
+        if reason:
+            skipped[name] = reason
+            continue
+        sets[name] = {
+            "kind": "external",
+            "module": module,
+            "function": function,
+            "kwargs": kwargs,
+            "path": path,
+        }
+    return sets, skipped
+
+
+def dlib_available() -> str | None:
+    """None when the dlib baseline can run here, else why not."""
+    reason = _function_available("stages.evaluate.baselines", "dlib_predict")
+    if reason is None and importlib.util.find_spec("dlib") is None:
+        reason = "dlib is not installed (pip install -e '.[eval]')"
+    return reason
+
+
+def load_test_set(name: str, spec: dict) -> LandmarkSet:
+    """The LandmarkSet of one :func:`test_sets` spec."""
+    if spec["kind"] == "renders":
+        from stages.evaluate.renders import load_shards
+
+        return load_shards(spec["folders"], name)
+    fn = getattr(importlib.import_module(spec["module"]), spec["function"])
+    args = [spec["path"]] if spec.get("path") else []
+    data = fn(*args, **spec.get("kwargs", {}))
+    data.name = name
+    return data
+
+
+# ----------------------------------------------------------------------------- metrics
+def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple[dict, np.ndarray]:
+    """Metrics of a prediction on a set.
+
+    Parameters
+    ----------
+    pred : dict
+        ``landmarks`` (N, 68, 2) pixels and ``eyelids`` {lid: (N, P, 2)} (or None: a model
+        without eyelid outputs, e.g. dlib, whose eyelids come from its 68 points).
+    data : LandmarkSet
+    closed_aperture : float
+        An eye of a blink or wink image is closed where its true aperture (mean distance of
+        the lids resampled at the predicted points) is below this fraction of the box diagonal.
+
+    Returns
+    -------
+    row : dict
+        ``images``, ``nme``, ``fr10``, ``auc10`` (fractions), ``eyelid``, ``eye_opening``
+        (fractions of the box diagonal; NaN where the set has no eyelids or no closed eye),
+        ``closed_eyes`` (count).
+    nme : (N,) per-image NME
+    """
+    from stages.facemodel.model import resample_polyline
+
+    lm = np.asarray(pred["landmarks"], dtype=np.float64)
+    e = M.nme(lm, data.landmarks)
+    row = {
+        "images": len(data),
+        "nme": float(e.mean()),
+        "fr10": M.failure_rate(e, 0.10),
+        "auc10": M.auc(e, 0.10),
+        "eyelid": float("nan"),
+        "eye_opening": float("nan"),
+        "closed_eyes": 0,
+    }
+    lids = pred.get("eyelids")
+    if data.eyelids is None or lids is None:
+        return row, e
+    diag = M.bbox_diagonal(data.landmarks)
+    row["eyelid"] = float(M.eyelid_error(dict(lids), data.eyelids, diag).mean())
+    closed_state = np.isin(data.eye_state, ["blink", "wink"])
+    errs = []
+    for side in ("L", "R"):
+        up, lo = lids[f"upper_{side}"], lids[f"lower_{side}"]
+        p = up.shape[1]
+        gu = resample_polyline(data.eyelids[f"upper_{side}"], p)
+        gl = resample_polyline(data.eyelids[f"lower_{side}"], p)
+        closed = closed_state & (M.eye_aperture(gu, gl) < closed_aperture * diag)
+        if closed.any():
+            errs.append(M.eye_opening_error(up, lo, gu, gl, diag)[closed])
+    if errs:
+        all_errs = np.concatenate(errs)
+        row["eye_opening"] = float(all_errs.mean())
+        row["closed_eyes"] = int(all_errs.size)
+    return row, e
+
+
+def evaluate_model(
+    model_name: str,
+    checkpoint,
+    sets: dict,
+    arch: dict | None = None,
+    closed_aperture: float = 0.01,
+    threads: int = 2,
+    progress=print,
+) -> tuple[list[dict], dict]:
+    """One model (a checkpoint, or ``checkpoint=None`` with ``model_name == "dlib"``) on sets.
+
+    Returns
+    -------
+    rows : list of dict (:data:`COLUMNS`)
+    errors : dict set name -> (N,) per-image NME
+    """
+    if checkpoint is not None:
+        import torch
+
+        from stages.evaluate.model import load_checkpoint, predict
+
+        torch.set_num_threads(int(threads))
+        net, _ = load_checkpoint(os.fspath(checkpoint), expect_arch=arch)
+
+        def run(data):
+            return predict(net, data)
+
+    elif model_name == "dlib":
+        from stages.evaluate.baselines import dlib_predict
+
+        def run(data):
+            out = dlib_predict(data)
+            if isinstance(out, dict):
+                return out
+            from stages.evaluate.datasets import eyelids_from_ibug68
+
+            return {"landmarks": out, "eyelids": eyelids_from_ibug68(out)}
+
+    else:
+        raise InputError(f"model {model_name!r} has no checkpoint")
+    rows, errors = [], {}
+    for name, spec in sets.items():
+        data = load_test_set(name, spec)
+        if len(data) == 0:
+            progress(f"{model_name} on {name}: empty set, skipped")
+            continue
+        row, e = score(run(data), data, closed_aperture)
+        rows.append({"model": model_name, "set": name, **row})
+        errors[name] = e
+        progress(
+            f"{model_name} on {name} ({len(data)} images): NME {100 * row['nme']:.2f}%, "
+            f"FR@10 {100 * row['fr10']:.1f}%, eyelid {100 * row['eyelid']:.2f}%, "
+            f"eye opening {100 * row['eye_opening']:.2f}% ({row['closed_eyes']} closed eyes)"
+        )
+    return rows, errors
+
+
+def write_results(rows: list[dict], errors: dict, csv_path, npz_path) -> None:
+    """Metric rows as CSV and per-image NMEs as npz (atomically)."""
+    import pandas as pd
+
+    from stages.io import atomic_path
+
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    with atomic_path(csv_path) as tmp:
+        table.to_csv(tmp, index=False)
+    with atomic_path(npz_path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **{k: np.asarray(v) for k, v in errors.items()})
+
+
+__all__ = [
+    "COLUMNS",
+    "EXTERNAL_SETS",
+    "LIDS",
+    "dlib_available",
+    "evaluate_model",
+    "load_test_set",
+    "score",
+    "test_sets",
+    "write_results",
+]

@@ -1,0 +1,265 @@
+"""A compact CNN landmark regressor (torch, CPU): face crops -> 68 landmarks + eyelid points.
+
+Input: a square crop around the face box (the box widened by ``margin`` on every side),
+resized to ``crop_size`` pixels, grey or RGB, each crop standardised to zero mean and unit
+variance. Output: ``68 + 4 * eyelid_points`` points in normalised crop coordinates ``n`` in
+[-1, 1] (``n = 2 u - 1`` with ``u`` the crop position in [0, 1], corner convention, the same
+as ``torch.nn.functional.affine_grid(align_corners=False)``), as the mean training shape plus
+a learned offset. Eyelid targets are every lid's polyline resampled at ``eyelid_points``
+interior points of normalised arc length (inner to outer corner), so upper and lower point
+``i`` face each other and give the eye aperture.
+
+Checkpoints (:func:`save_checkpoint`, :func:`load_checkpoint`) carry :data:`FORMAT`, the
+architecture dict and the weights; loading one with another format or architecture raises one
+:class:`~stages.errors.InputError` naming the file. torch is imported by this module: import
+it only where torch is installed (the ``eval`` extra).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import torch
+from torch import nn
+
+from stages.errors import InputError
+from stages.evaluate.samples import LIDS, LandmarkSet
+
+#: Format tag written into every checkpoint.
+FORMAT = "tension-wrinkles/landmark-cnn/1"
+
+#: Architecture defaults (config ``evaluate.model``).
+DEFAULT_ARCH = {
+    "crop_size": 64,
+    "channels": [16, 32, 64, 96],
+    "hidden": 256,
+    "grey": True,
+    "margin": 0.1,
+    "eyelid_points": 7,
+}
+
+
+def resolve_arch(arch: dict | None = None) -> dict:
+    """DEFAULT_ARCH updated by ``arch``; unknown keys and bad values raise InputError."""
+    out = {**DEFAULT_ARCH, "channels": list(DEFAULT_ARCH["channels"])}
+    unknown = sorted(set(arch or {}) - set(DEFAULT_ARCH))
+    if unknown:
+        raise InputError(f"evaluate.model: unknown keys {unknown}; known: {sorted(DEFAULT_ARCH)}")
+    out.update(arch or {})
+    out["channels"] = [int(c) for c in out["channels"]]
+    out["crop_size"], out["hidden"] = int(out["crop_size"]), int(out["hidden"])
+    out["eyelid_points"], out["grey"] = int(out["eyelid_points"]), bool(out["grey"])
+    out["margin"] = float(out["margin"])
+    blocks = len(out["channels"])
+    if not out["channels"] or min(out["channels"]) < 1:
+        raise InputError(f"evaluate.model.channels must be positive integers: {out['channels']}")
+    if out["crop_size"] < 2**blocks or out["crop_size"] % 2**blocks:
+        raise InputError(
+            f"evaluate.model.crop_size {out['crop_size']} must be a multiple of 2^{blocks} "
+            f"(one halving per conv block)"
+        )
+    if out["eyelid_points"] < 1 or out["hidden"] < 1 or out["margin"] < 0:
+        raise InputError("evaluate.model: eyelid_points and hidden must be >= 1, margin >= 0")
+    return out
+
+
+def n_points(arch: dict) -> int:
+    """Points the model predicts: 68 landmarks then 4 lids of ``eyelid_points``."""
+    return 68 + len(LIDS) * int(arch["eyelid_points"])
+
+
+class LandmarkCNN(nn.Module):
+    """Conv blocks (conv-BN-ReLU x2, max-pool) then a two-layer head; mean shape + offset."""
+
+    def __init__(self, arch: dict):
+        super().__init__()
+        self.arch = resolve_arch(arch)
+        a = self.arch
+        layers, cin = [], 1 if a["grey"] else 3
+        for c in a["channels"]:
+            layers += [
+                nn.Conv2d(cin, c, 3, padding=1, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(inplace=True),
+                nn.Conv2d(c, c, 3, padding=1, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+            ]
+            cin = c
+        self.features = nn.Sequential(*layers)
+        side = a["crop_size"] // 2 ** len(a["channels"])
+        k = n_points(a)
+        self.head = nn.Sequential(
+            nn.Flatten(),
+            nn.Linear(cin * side * side, a["hidden"]),
+            nn.ReLU(inplace=True),
+            nn.Linear(a["hidden"], 2 * k),
+        )
+        nn.init.zeros_(self.head[-1].weight)
+        nn.init.zeros_(self.head[-1].bias)
+        self.register_buffer("mean_shape", torch.zeros(k, 2))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, S, S) crops -> (B, K, 2) normalised points."""
+        offset = self.head(self.features(x)).view(x.shape[0], -1, 2)
+        return self.mean_shape + offset
+
+
+# ----------------------------------------------------------------------------- crops
+def square_boxes(boxes: np.ndarray, margin: float) -> np.ndarray:
+    """(N, 4) boxes -> (N, 3) ``ox, oy, side``: a square on the box centre, widened by margin."""
+    b = np.asarray(boxes, dtype=np.float64)
+    centre = 0.5 * (b[:, :2] + b[:, 2:])
+    side = np.max(b[:, 2:] - b[:, :2], axis=1) * (1.0 + 2.0 * margin)
+    side = np.maximum(side, 1.0)
+    return np.concatenate([centre - side[:, None] / 2, side[:, None]], axis=1)
+
+
+def set_boxes(data: LandmarkSet) -> np.ndarray:
+    """The set's face boxes, else the boxes of its ground-truth landmarks."""
+    if data.boxes is not None:
+        return data.boxes
+    lm = data.landmarks
+    return np.concatenate([lm.min(axis=1), lm.max(axis=1)], axis=1)
+
+
+def read_crops(data: LandmarkSet, arch: dict, boxes: np.ndarray | None = None):
+    """Standardised crops of every image of ``data`` around its box.
+
+    Returns
+    -------
+    crops : (N, C, S, S) float32
+    frames : (N, 3) float64
+        ``ox, oy, side`` of every crop in image pixels (:func:`to_pixels` inverts it).
+
+    Raises
+    ------
+    InputError
+        An image that cannot be read, naming the file.
+    """
+    import cv2
+
+    a = resolve_arch(arch)
+    s = a["crop_size"]
+    frames = square_boxes(set_boxes(data) if boxes is None else boxes, a["margin"])
+    crops = np.zeros((len(data), 1 if a["grey"] else 3, s, s), np.float32)
+    flag = cv2.IMREAD_GRAYSCALE if a["grey"] else cv2.IMREAD_COLOR
+    for i, path in enumerate(data.images):  # one decode per image file
+        img = cv2.imread(os.fspath(path), flag)
+        if img is None:
+            raise InputError("cannot read image (missing or not an image)", path)
+        ox, oy, side = frames[i]
+        k = s / side
+        # corner-convention u = (x - ox) k; OpenCV indexes pixel centres: x_cv = x - 0.5
+        m = np.array([[k, 0.0, (0.5 - ox) * k - 0.5], [0.0, k, (0.5 - oy) * k - 0.5]])
+        out = cv2.warpAffine(
+            img, m, (s, s), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR
+        ).astype(np.float32)
+        out = out[None] if a["grey"] else out[..., ::-1].transpose(2, 0, 1)
+        crops[i] = (out - out.mean()) / (out.std() + 1e-3)
+    return crops, frames
+
+
+def to_normalised(points: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(N, K, 2) pixels -> normalised crop coordinates in [-1, 1]."""
+    return 2.0 * (points - frames[:, None, :2]) / frames[:, None, 2:3] - 1.0
+
+
+def to_pixels(points: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(N, K, 2) normalised crop coordinates -> image pixels (inverse of to_normalised)."""
+    return frames[:, None, :2] + 0.5 * (points + 1.0) * frames[:, None, 2:3]
+
+
+def targets(data: LandmarkSet, arch: dict) -> np.ndarray:
+    """(N, K, 2) pixel targets: 68 landmarks then every lid resampled at eyelid_points."""
+    from stages.facemodel.model import resample_polyline
+
+    if data.eyelids is None:
+        raise InputError(f"{data.name}: training needs eyelid polylines; this set has none")
+    p = int(arch["eyelid_points"])
+    lids = [resample_polyline(data.eyelids[k], p) for k in LIDS]
+    return np.concatenate([data.landmarks, *lids], axis=1)
+
+
+def split_points(points: np.ndarray, arch: dict) -> tuple[np.ndarray, dict]:
+    """(N, K, 2) model points -> landmarks (N, 68, 2) and {lid: (N, P, 2)}."""
+    p = int(arch["eyelid_points"])
+    lids = {k: points[:, 68 + j * p : 68 + (j + 1) * p] for j, k in enumerate(LIDS)}
+    return points[:, :68], lids
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def save_checkpoint(path, model: LandmarkCNN, meta: dict | None = None) -> None:
+    """Write the weights, the architecture and :data:`FORMAT` (atomically)."""
+    from stages.io import atomic_path
+
+    payload = {
+        "format": FORMAT,
+        "arch": model.arch,
+        "state_dict": model.state_dict(),
+        "meta": dict(meta or {}),
+    }
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN, dict]:
+    """A model from a checkpoint, in eval mode, and its ``meta`` dict.
+
+    Parameters
+    ----------
+    expect_arch : dict, optional
+        The configured architecture; a checkpoint of another one is an error.
+
+    Raises
+    ------
+    InputError
+        Naming the file: not a torch checkpoint, another format, another architecture than
+        ``expect_arch``, or weights that do not fit the stored architecture.
+    """
+    if not os.path.isfile(path):
+        raise InputError("landmark model checkpoint does not exist", path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a bad file
+        raise InputError(f"not a readable torch checkpoint ({type(exc).__name__})", path) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise InputError(f"checkpoint format {got!r} is not {FORMAT!r}", path)
+    try:
+        arch = resolve_arch(payload.get("arch"))
+    except InputError as exc:
+        raise InputError(f"checkpoint architecture is invalid: {exc}", path) from None
+    if expect_arch is not None:
+        want = resolve_arch(expect_arch)
+        if want != arch:
+            diff = {k: (arch[k], want[k]) for k in want if arch[k] != want[k]}
+            raise InputError(
+                "checkpoint is of another architecture than configured "
+                f"(key: (checkpoint, configured)) {diff}",
+                path,
+            )
+    model = LandmarkCNN(arch)
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except (RuntimeError, KeyError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"weights do not fit the architecture: {first}", path) from None
+    model.eval()
+    return model, dict(payload.get("meta") or {})
+
+
+def predict(model: LandmarkCNN, data: LandmarkSet, batch_size: int = 64) -> dict:
+    """Predicted pixels for every image: ``landmarks`` (N, 68, 2) and ``eyelids``."""
+    crops, frames = read_crops(data, model.arch)
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(crops), batch_size):  # batches, not images
+            out.append(model(torch.from_numpy(crops[start : start + batch_size])).numpy())
+    k = n_points(model.arch)
+    norm = np.concatenate(out) if out else np.zeros((0, k, 2), np.float32)
+    lm, lids = split_points(to_pixels(norm.astype(np.float64), frames), model.arch)
+    return {"landmarks": lm, "eyelids": lids}
