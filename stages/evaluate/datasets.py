@@ -116,6 +116,8 @@ def load_pts(path, n_points: int | None = 68) -> np.ndarray:
             open_at = i
             break
         key, sep, value = line.partition(":")
+        if not sep and _is_number_pair(line.split()):
+            raise InputError("malformed .pts file: no '{' line before the points", path, i + 1)
         if not sep or not key.strip():
             raise InputError(
                 f"malformed .pts header line {line!r} (expected 'key: value')", path, i + 1
