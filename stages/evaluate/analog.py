@@ -1,0 +1,356 @@
+"""The "real-analog" test set: renders of the simulated scans with their TRUE wrinkles.
+
+The training renders blend the pipeline's *estimated* wrinkle maps by mesh tension. This set
+instead renders what the simulator says the faces really look like: for every posed scan of a
+simulated identity (``results/scans/<identity>/``) the true mesh of that expression
+(``truth/<scan>/vertices.npy``, model topology) skinned with the true textures of that
+expression (``truth/<scan>/albedo.<tile>.exr``, ``displacement.<tile>.exr``: the identity's
+clean skin with the wrinkles the simulator put there). Nothing the pipeline estimated is used,
+so a model trained on the renders is tested on faces it did not help make.
+
+Each image is rendered with the render shards' scene (:mod:`stages.render.blender`) in its
+``base`` variant, with the truth maps staged as the neutral maps (and as the compressed and
+expanded ones, so every blend is the truth map itself). Head pose, camera and lighting are
+drawn by :func:`stages.render.sampling.sample_params` from ``(seed, image key)``, where the key
+is a CRC of ``identity/scan/view``: an image does not depend on which other identities exist.
+
+Eye-state scans (blink, wink, squint) get ``views`` renders each, the others ``other_views``,
+so the set is rich in closed and narrowed eyes. The eye state comes from the scan's true
+expression weights (:func:`eye_state_of_weights`); the simulator names ``blink``, ``squint``,
+``wink_L`` and ``wink_R`` among its posed expressions (the demo library poses blink and squint;
+add ``wink_L``/``wink_R`` to ``scans.expressions`` for winks).
+
+Output: one folder in the render-shard layout, so
+:func:`stages.evaluate.renders.load_shard` reads it as a LandmarkSet::
+
+    <out_dir>/000000.png, 000000_landmarks.json, ...   (as in a render shard)
+    <out_dir>/metadata.csv   image, identity, scan, view, eye_state, expression_kind
+                             (the eye state in the shards' vocabulary: neutral = eyes open), ...
+    <out_dir>/manifest.json, contact_sheet.png
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from stages.errors import InputError
+
+__all__ = ["eye_state_of_weights", "list_scans", "render_analog", "truth_textures"]
+
+#: Eye-shape weight from which an eye counts as closed (blink) or narrowed (squint).
+CLOSED_AT = 0.5
+SQUINT_AT = 0.5
+
+#: LandmarkSet eye state -> render-shard ``expression_kind`` (see stages.evaluate.renders).
+KIND_OF_EYE_STATE = {"blink": "blink", "wink": "wink", "squint": "squint", "open": "neutral"}
+
+
+def eye_state_of_weights(weights: dict) -> str:
+    """``blink``, ``wink``, ``squint`` or ``open`` from ICT/ARKit-named expression weights."""
+    closed = [float(weights.get(f"eyeBlink_{s}", 0.0)) >= CLOSED_AT for s in "LR"]
+    if all(closed):
+        return "blink"
+    if any(closed):
+        return "wink"
+    if any(float(weights.get(f"eyeSquint_{s}", 0.0)) >= SQUINT_AT for s in "LR"):
+        return "squint"
+    return "open"
+
+
+def list_scans(scans_dir, identities=None) -> list[tuple[str, str, dict]]:
+    """``(identity, scan, weights)`` of every scan of the simulated identities, sorted.
+
+    Only identities whose folder has ``truth/`` (a simulated library) are listed; a real scan
+    library has no truth and cannot make this set.
+    """
+    from stages.simulate.truth import read_manifest
+
+    scans_dir = Path(scans_dir)
+    if not scans_dir.is_dir():
+        raise InputError("scan library folder not found", scans_dir)
+    names = sorted(p.name for p in scans_dir.iterdir() if (p / "manifest.json").is_file())
+    if identities is not None:
+        missing = sorted(set(identities) - set(names))
+        if missing:
+            raise InputError(f"identities {missing} are not in the scan library", scans_dir)
+        names = [n for n in names if n in set(identities)]
+    out = []
+    for name in names:
+        folder = scans_dir / name
+        if not (folder / "truth").is_dir():
+            raise InputError(
+                "no truth/ folder: the real-analog set needs a simulated library", folder
+            )
+        manifest = read_manifest(folder)
+        for scan in manifest["scans"]:
+            out.append((name, scan, dict(manifest.get("expressions", {}).get(scan, {}))))
+    if not out:
+        raise InputError("no simulated identities in the scan library", scans_dir)
+    return out
+
+
+def truth_textures(identity_dir, scan: str, tiles) -> dict:
+    """``kind -> {tile: path}`` for every render texture kind, all pointing at the truth maps.
+
+    The true albedo and displacement of ``scan`` serve as neutral, compressed and expanded
+    maps, so the render's tension blend leaves them unchanged.
+    """
+    from stages.render.config import TEXTURE_KINDS
+    from stages.simulate.truth import truth_paths
+
+    paths = truth_paths(identity_dir, scan, list(tiles))
+    for key in ("albedo", "displacement"):
+        for t, p in paths[key].items():
+            if not os.path.isfile(p):
+                raise InputError(f"true {key} texture of tile {t} is missing", p)
+    return {
+        kind: dict(paths["displacement" if kind.endswith("displacement") else "albedo"])
+        for kind in TEXTURE_KINDS
+    }
+
+
+def _vertices(identity_dir: Path, scan: str, n_vertices: int) -> np.ndarray:
+    path = identity_dir / "truth" / scan / "vertices.npy"
+    if not path.is_file():
+        raise InputError("true mesh of the scan is missing", path)
+    v = np.load(path)
+    if v.shape != (n_vertices, 3) or not np.isfinite(v).all():
+        raise InputError(
+            f"true mesh has shape {v.shape}, the face model has {n_vertices} vertices "
+            "(simulated with another model?)",
+            path,
+        )
+    return v.astype(np.float64)
+
+
+def render_analog(
+    scans_dir,
+    model_path,
+    out_dir,
+    *,
+    views: int = 2,
+    other_views: int = 1,
+    identities=None,
+    seed: int = 0,
+    config: dict | None = None,
+    model=None,
+    progress=print,
+) -> dict:
+    """Render the real-analog set into ``out_dir`` (replaced atomically when complete).
+
+    Parameters
+    ----------
+    scans_dir : path
+        A simulated scan library (``results/scans``).
+    model_path : path
+        The ``face_model.npz`` the library was simulated from.
+    out_dir : path
+        Output folder (render-shard layout, see the module docstring).
+    views, other_views : int
+        Renders per blink/wink/squint scan and per other scan (0 leaves those out).
+    identities : list of str, optional
+        Restrict to these identities.
+    seed : int
+    config : dict, optional
+        The ``render`` config section (:func:`stages.render.resolve_config`); its expression
+        settings are not used (the expressions are the scans').
+    model : FaceModel, optional
+        Already loaded model (tests).
+
+    Returns
+    -------
+    dict
+        ``dir``, ``images`` (count), ``eye_states`` (state -> count).
+    """
+    import stages.render  # noqa: F401 - bpy first (before anything that may load pymeshlab)
+    from stages.render import blender
+    from stages.render.config import VARIANTS, available_hdris, resolve_config
+    from stages.render.sampling import (
+        head_transform,
+        intrinsics,
+        look_at_camera,
+        sample_params,
+        world_to_camera,
+    )
+    from stages.render.shard import (
+        _kept_topology,
+        _replace_dir,
+        _stage_udim,
+        check_textures,
+        contact_sheet,
+        face_classes,
+        image_truth,
+    )
+
+    if int(views) < 0 or int(other_views) < 0 or int(views) + int(other_views) == 0:
+        raise InputError(
+            f"views ({views}) and other_views ({other_views}) must be >= 0, not both 0"
+        )
+    cfg = resolve_config(config)
+    if model is None:
+        from stages.facemodel import load
+
+        model = load(model_path)
+    scans_dir = Path(scans_dir)
+    scans = list_scans(scans_dir, identities)
+    tiles = list(model.skin_tiles)
+    plan = []
+    for identity, scan, weights in scans:
+        state = eye_state_of_weights(weights)
+        n = int(views) if state in ("blink", "wink", "squint") else int(other_views)
+        plan += [(identity, scan, state, j) for j in range(n)]
+    textures = {(i, s): truth_textures(scans_dir / i, s, tiles) for i, s, _, _ in plan}
+    check_textures({f"{i}/{s}": t for (i, s), t in textures.items()}, tiles)
+    hdris = available_hdris()
+
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    stage = tmp / ".textures"
+    keep, indices, offsets, corner_uvs = _kept_topology(model, cfg["hidden_materials"])
+    mats = [
+        (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
+        for n in model.materials
+    ]
+    scene = None
+    rows, sheet = [], []
+    try:
+        scene = blender.Scene(
+            (indices, offsets),
+            corner_uvs,
+            model.n_vertices,
+            model.face_materials[keep],
+            mats,
+            face_classes(model, keep),
+            cfg,
+        )
+        scene.set_variant(*VARIANTS["base"])
+        zeros = np.zeros(model.n_vertices, np.float32)
+        from stages.imageio import linear_to_srgb, write_image
+        from stages.io import write_text
+
+        rest_cache, current = {}, None
+        for k, (identity, scan, state, view) in enumerate(plan):  # one render per image
+            key = zlib.crc32(f"{identity}/{scan}/{view}".encode())
+            p = sample_params(model, [identity], key, seed, cfg)
+            if identity not in rest_cache:
+                rest_cache[identity] = _vertices(scans_dir / identity, "neutral", model.n_vertices)
+            deformed = _vertices(scans_dir / identity, scan, model.n_vertices)
+            rot, centre = head_transform(model, rest_cache[identity], p)
+            world = (deformed - centre) @ rot.T
+            cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
+            w2c = world_to_camera(cam)
+            K = intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"])
+            if current != (identity, scan):
+                scene.release_images()
+                udim = _stage_udim(textures[(identity, scan)], os.fspath(stage / identity / scan))
+                scene.set_textures(udim)
+                current = (identity, scan)
+            scene.set_mesh(world, zeros, zeros)
+            scene.set_camera(cam, p["focal_length"])
+            scene.set_world(hdris[p["hdri"]], p["hdri_rotation"], p["hdri_strength"])
+            scene.set_seed(p["render_seed"])
+            truth = image_truth(model, world, w2c, K, scene.visible, cam[:3, 3])
+            out = scene.render()
+            rgb = (linear_to_srgb(np.clip(out["rgb"], 0.0, 1.0)) * 255 + 0.5).astype(np.uint8)
+            stem = f"{k:06d}"
+            write_image(os.fspath(tmp / f"{stem}.png"), rgb / 255.0)
+            write_text(os.fspath(tmp / f"{stem}_landmarks.json"), json.dumps(truth))
+            rows.append(
+                {
+                    "index": k,
+                    "image": f"{stem}.png",
+                    "identity": identity,
+                    "scan": scan,
+                    "view": view,
+                    "eye_state": state,
+                    "expression_kind": KIND_OF_EYE_STATE[state],
+                    "landmarks_visible": int(np.sum(truth["landmarks_visible"])),
+                    **{
+                        name: p[name]
+                        for name in (
+                            "head_yaw",
+                            "head_pitch",
+                            "head_roll",
+                            "camera_distance",
+                            "focal_length",
+                            "camera_yaw",
+                            "camera_pitch",
+                            "hdri",
+                            "hdri_rotation",
+                            "hdri_strength",
+                            "render_seed",
+                        )
+                    },
+                }
+            )
+            sheet.append(rgb)
+            progress(f"real-analog: image {k + 1}/{len(plan)} ({identity}/{scan}, {state})")
+        import pandas as pd
+
+        pd.DataFrame(rows).to_csv(tmp / "metadata.csv", index=False)
+        write_image(
+            os.fspath(tmp / "contact_sheet.png"),
+            contact_sheet(sheet, cfg["contact_sheet_columns"]) / 255.0,
+        )
+        counts = {s: sum(r["eye_state"] == s for r in rows) for s in KIND_OF_EYE_STATE}
+        manifest = {
+            "set": "real_analog",
+            "what": "simulated scans rendered with their true meshes and true textures "
+            "(truth/), not the pipeline's wrinkle maps",
+            "seed": int(seed),
+            "model": model.name,
+            "views": int(views),
+            "other_views": int(other_views),
+            "eye_states": counts,
+            "camera_convention": "OpenCV: x right, y down, z forward; pixel (0,0) is the "
+            "top-left corner of the top-left pixel",
+            "config": cfg,
+        }
+        write_text(os.fspath(tmp / "manifest.json"), json.dumps(manifest, indent=1))
+        shutil.rmtree(stage, ignore_errors=True)
+        _replace_dir(os.fspath(tmp), os.fspath(out_dir))
+    finally:
+        if scene is not None:
+            scene.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"dir": os.fspath(out_dir), "images": len(rows), "eye_states": counts}
+
+
+def main(argv=None) -> None:
+    """``python -m stages.evaluate.analog --scans results/scans --model ... --out ...``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scans", required=True, help="simulated scan library (results/scans)")
+    ap.add_argument("--model", required=True, help="face_model.npz the library was made from")
+    ap.add_argument("--out", required=True, help="output folder (render-shard layout)")
+    ap.add_argument("--views", type=int, default=2, help="renders per blink/wink/squint scan")
+    ap.add_argument("--other-views", type=int, default=1, help="renders per other scan")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--resolution", type=int, default=None, help="image size (render default)")
+    ap.add_argument("--samples", type=int, default=None, help="Cycles samples (render default)")
+    args = ap.parse_args(argv)
+    config = {k: v for k, v in (("resolution", args.resolution), ("samples", args.samples)) if v}
+    res = render_analog(
+        args.scans,
+        args.model,
+        args.out,
+        views=args.views,
+        other_views=args.other_views,
+        seed=args.seed,
+        config=config,
+    )
+    print(f"real-analog set: {res['images']} images in {res['dir']}: {res['eye_states']}")
+
+
+if __name__ == "__main__":
+    main()
