@@ -19,6 +19,7 @@ include: "workflow/rules/register.smk"
 include: "workflow/rules/clean.smk"
 include: "workflow/rules/wrinkles.smk"
 include: "workflow/rules/render.smk"
+include: "workflow/rules/evaluate.smk"
 
 
 rule all:

@@ -38,3 +38,11 @@ render_shards:
 render:
   resolution: 192
   samples: 12
+
+evaluate:
+  # the demo default is a smoke run (8 images); the ablation: --configfile config/ablation.yaml
+  test_shards: 1          # the last render shard(s) of every variant are the test set
+  model: {crop_size: 64, channels: [16, 32, 64, 96], hidden: 256, eyelid_points: 7}
+  train: {epochs: 10, batch_size: 16, threads: 1}
+  sets: {renders: true, menpo: true}
+  baselines: {dlib: true}

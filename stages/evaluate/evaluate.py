@@ -1,10 +1,10 @@
 """Evaluation of landmark models on test sets, with the paper's metrics.
 
-* :func:`test_sets` -- which test sets a config asks for and which of them can run here (the
-  held-out render shards of every variant; the menpo photos, the real-analog renders and the
-  user's 300W-winks / Pexels folders through the loaders of ``stages.evaluate.datasets`` and
-  ``stages.evaluate.analog``, imported lazily). A set that cannot run gets a reason that the
-  report prints ("menpo is not installed", "stages.evaluate.analog is not merged yet").
+* :func:`plan_test_sets` -- which test sets a config asks for and which of them can run here (the
+  held-out render shards of every variant; the menpo photos and the user's 300W-winks / Pexels
+  folders through the loaders of ``stages.evaluate.datasets``, imported lazily; a folder of
+  real-analog renders, in the render-shard layout). A set that cannot run gets a reason that
+  the report prints ("menpo is not installed", "folder ... does not exist").
 * :func:`score` -- the metrics of one prediction on one set (:mod:`stages.evaluate.metrics`):
   NME (inter-ocular), FR@10%, AUC@10%, eyelid point-to-polyline error and eye-opening error
   on the closed eyes of blink and wink images (both normalised by the box diagonal).
@@ -42,7 +42,8 @@ COLUMNS = (
 #: External (non-render) test sets: name -> (module, function, keyword arguments, needs a path).
 EXTERNAL_SETS = {
     "menpo": ("stages.evaluate.datasets", "menpo_set", {}, False),
-    "real_analog": ("stages.evaluate.analog", "analog_set", {}, True),
+    # the real-analog renders are written in the render-shard layout (stages.evaluate.analog)
+    "real_analog": ("stages.evaluate.renders", "load_shard", {}, True),
     "300w_winks": ("stages.evaluate.datasets", "winks_300w_set", {}, True),
     "pexels_blinks": ("stages.evaluate.datasets", "pexels_set", {"which": "blinks"}, True),
     "pexels_winks": ("stages.evaluate.datasets", "pexels_set", {"which": "winks"}, True),
@@ -62,7 +63,7 @@ def _function_available(module: str, function: str) -> str | None:
     return None
 
 
-def test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
+def plan_test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
     """The test sets to evaluate and the skipped ones.
 
     Parameters
@@ -100,8 +101,10 @@ def test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
         reason = _function_available(module, function)
         if reason is None and name == "menpo" and importlib.util.find_spec("menpo") is None:
             reason = "menpo is not installed (pip install -e '.[eval]')"
-        if reason is None and needs_path and name != "real_analog" and not os.path.isdir(path):
+        if reason is None and needs_path and not os.path.isdir(path):
             reason = f"folder {path} does not exist"
+            if name == "real_analog":
+                reason += " (write it with python -m stages.evaluate.analog --out <folder>)"
         if reason:
             skipped[name] = reason
             continue
@@ -117,14 +120,14 @@ def test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
 
 def dlib_available() -> str | None:
     """None when the dlib baseline can run here, else why not."""
-    reason = _function_available("stages.evaluate.baselines", "dlib_predict")
+    reason = _function_available("stages.evaluate.baselines", "DlibLandmarks")
     if reason is None and importlib.util.find_spec("dlib") is None:
         reason = "dlib is not installed (pip install -e '.[eval]')"
     return reason
 
 
 def load_test_set(name: str, spec: dict) -> LandmarkSet:
-    """The LandmarkSet of one :func:`test_sets` spec."""
+    """The LandmarkSet of one :func:`plan_test_sets` spec."""
     if spec["kind"] == "renders":
         from stages.evaluate.renders import load_shards
 
@@ -221,15 +224,18 @@ def evaluate_model(
             return predict(net, data)
 
     elif model_name == "dlib":
-        from stages.evaluate.baselines import dlib_predict
+        from stages.evaluate.baselines import DlibLandmarks
+        from stages.evaluate.datasets import eyelids_from_ibug68
+        from stages.facemodel.model import resample_polyline
+
+        dlib_model = DlibLandmarks()
+        points = int((arch or {}).get("eyelid_points", 7))
 
         def run(data):
-            out = dlib_predict(data)
-            if isinstance(out, dict):
-                return out
-            from stages.evaluate.datasets import eyelids_from_ibug68
-
-            return {"landmarks": out, "eyelids": eyelids_from_ibug68(out)}
+            out = dlib_model.predict(data)  # (N, 68, 2)
+            # its lids are the 68-point eye contours, resampled like the CNN's eyelid outputs
+            lids = {k: resample_polyline(v, points) for k, v in eyelids_from_ibug68(out).items()}
+            return {"landmarks": out, "eyelids": lids}
 
     else:
         raise InputError(f"model {model_name!r} has no checkpoint")
@@ -272,6 +278,6 @@ __all__ = [
     "evaluate_model",
     "load_test_set",
     "score",
-    "test_sets",
+    "plan_test_sets",
     "write_results",
 ]

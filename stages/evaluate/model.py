@@ -33,6 +33,7 @@ FORMAT = "tension-wrinkles/landmark-cnn/1"
 DEFAULT_ARCH = {
     "crop_size": 64,
     "channels": [16, 32, 64, 96],
+    "convs_per_block": 1,
     "hidden": 256,
     "grey": True,
     "margin": 0.1,
@@ -49,6 +50,7 @@ def resolve_arch(arch: dict | None = None) -> dict:
     out.update(arch or {})
     out["channels"] = [int(c) for c in out["channels"]]
     out["crop_size"], out["hidden"] = int(out["crop_size"]), int(out["hidden"])
+    out["convs_per_block"] = int(out["convs_per_block"])
     out["eyelid_points"], out["grey"] = int(out["eyelid_points"]), bool(out["grey"])
     out["margin"] = float(out["margin"])
     blocks = len(out["channels"])
@@ -59,8 +61,10 @@ def resolve_arch(arch: dict | None = None) -> dict:
             f"evaluate.model.crop_size {out['crop_size']} must be a multiple of 2^{blocks} "
             f"(one halving per conv block)"
         )
-    if out["eyelid_points"] < 1 or out["hidden"] < 1 or out["margin"] < 0:
-        raise InputError("evaluate.model: eyelid_points and hidden must be >= 1, margin >= 0")
+    if min(out["eyelid_points"], out["hidden"], out["convs_per_block"]) < 1 or out["margin"] < 0:
+        raise InputError(
+            "evaluate.model: eyelid_points, hidden and convs_per_block must be >= 1, margin >= 0"
+        )
     return out
 
 
@@ -70,7 +74,7 @@ def n_points(arch: dict) -> int:
 
 
 class LandmarkCNN(nn.Module):
-    """Conv blocks (conv-BN-ReLU x2, max-pool) then a two-layer head; mean shape + offset."""
+    """Conv blocks (conv-BN-ReLU x convs_per_block, max-pool), a two-layer head; mean + offset."""
 
     def __init__(self, arch: dict):
         super().__init__()
@@ -78,16 +82,14 @@ class LandmarkCNN(nn.Module):
         a = self.arch
         layers, cin = [], 1 if a["grey"] else 3
         for c in a["channels"]:
-            layers += [
-                nn.Conv2d(cin, c, 3, padding=1, bias=False),
-                nn.BatchNorm2d(c),
-                nn.ReLU(inplace=True),
-                nn.Conv2d(c, c, 3, padding=1, bias=False),
-                nn.BatchNorm2d(c),
-                nn.ReLU(inplace=True),
-                nn.MaxPool2d(2),
-            ]
-            cin = c
+            for _ in range(a["convs_per_block"]):
+                layers += [
+                    nn.Conv2d(cin, c, 3, padding=1, bias=False),
+                    nn.BatchNorm2d(c),
+                    nn.ReLU(inplace=True),
+                ]
+                cin = c
+            layers.append(nn.MaxPool2d(2))
         self.features = nn.Sequential(*layers)
         side = a["crop_size"] // 2 ** len(a["channels"])
         k = n_points(a)

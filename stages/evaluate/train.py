@@ -35,7 +35,7 @@ DEFAULT_TRAIN = {
     "learning_rate": 2e-3,
     "weight_decay": 1e-4,
     "max_images": 0,
-    "threads": 2,
+    "threads": 1,
     "augment": {"shift": 0.05, "scale": 0.08, "rotate": 10.0, "contrast": 0.2},
 }
 

@@ -248,4 +248,6 @@ def all_outputs():
         *cleaned_outputs(),
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
         *render_outputs(),
+        # evaluation and report (workflow/rules/evaluate.smk, included after this file)
+        *evaluation_outputs(),
     ]

@@ -1,0 +1,110 @@
+"""The report stage: every model's metrics -> tables per set, CED plots, figure panels."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pandas as pd
+
+from stages.errors import InputError
+from stages.report.figures import write_mosaic
+from stages.report.plots import draw_ced
+from stages.report.tables import MODEL_ORDER, write_tables
+
+
+def _training_lines(training) -> list[str]:
+    lines = [
+        "| model | training images | epochs | first / last L1 | seconds |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for path in training:
+        with open(path, encoding="utf-8") as fh:
+            s = json.load(fh)
+        losses = s.get("losses") or [float("nan")]
+        lines.append(
+            f"| {s.get('variant', s.get('set'))} | {s['images']} | {len(s['losses'])} | "
+            f"{losses[0]:.4f} / {losses[-1]:.4f} | {s['seconds']:.0f} |"
+        )
+    return lines
+
+
+def write_report(
+    metrics,
+    errors,
+    training,
+    sets,
+    skipped,
+    previews: dict,
+    split,
+    out_tables,
+    out_figures: dict,
+    progress=print,
+) -> None:
+    """Write the tables (CSV, Markdown, summary.md), one CED plot per set and the figures.
+
+    Parameters
+    ----------
+    metrics, errors : lists of paths
+        Every model's metrics CSV and per-image NME npz (same order).
+    training : list of paths
+        ``train.json`` of every trained model.
+    sets : list of str
+        Test set names (a table and a CED plot each, even when empty).
+    skipped : dict
+        Set or baseline -> why it did not run (listed in summary.md).
+    previews : dict
+        figure -> (paths, labels); a path that is a folder means its ``contact_sheet.png``.
+    split : (train items, test items)
+    """
+    import cv2
+
+    from stages.io import atomic_path
+
+    rows = pd.concat([pd.read_csv(p) for p in metrics], ignore_index=True) if metrics else None
+    if rows is None or rows.empty:
+        rows = pd.DataFrame(columns=["model", "set"])
+    train_items, test_items = split
+    header = "\n".join(
+        [
+            "# Landmark evaluation",
+            "",
+            "Metrics as in the paper: NME normalised by the inter-ocular distance (outer eye "
+            "corners), FR@10% and AUC@10% of the per-image NME, eyelid point-to-polyline error "
+            "and eye-opening error on the closed eyes of blink and wink images (percent of the "
+            "face box diagonal). '-' = the set has no eyelid truth or no closed eye.",
+            "",
+            f"Render shards: trained on {', '.join(train_items)}; tested on "
+            f"{', '.join(test_items)} of every variant (same sampled faces for every variant).",
+            "",
+            *_training_lines(training),
+            "",
+        ]
+    )
+    written = write_tables(rows, out_tables, sets, skipped, header=header)
+    progress(f"tables: {len(written)} files in {out_tables}")
+    per_model = {}
+    for path in errors:
+        name = os.path.basename(path).removesuffix("_nme.npz")
+        with np.load(path) as z:
+            per_model[name] = {k: z[k] for k in z.files}
+    order = sorted(per_model, key=lambda m: MODEL_ORDER.index(m) if m in MODEL_ORDER else 99)
+    for s in sets:
+        curves = {m: per_model[m][s] for m in order if s in per_model[m]}
+        img = draw_ced(curves, f"CED: {s}")
+        out = os.path.join(out_tables, f"ced_{s}.png")
+        with atomic_path(out) as tmp:
+            if not cv2.imwrite(tmp, img):
+                raise InputError("cannot write the CED plot", out)
+    for fig, out in out_figures.items():
+        paths, labels = previews.get(fig, ([], []))
+        paths = [os.path.join(p, "contact_sheet.png") if os.path.isdir(p) else p for p in paths]
+        write_mosaic(
+            paths,
+            labels,
+            out,
+            height=384 if fig == "renders" else 256,
+            columns=1 if fig == "renders" else 4,
+        )
+        progress(f"figure {fig}: {len(paths)} panels -> {out}")

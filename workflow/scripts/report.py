@@ -1,0 +1,25 @@
+"""Snakemake adapter: tables per test set, CED plots and the figure panels of the report."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
+
+from stages.logs import stage_run  # noqa: E402
+
+sm = snakemake  # noqa: F821
+with stage_run(sm.log[0]) as progress:
+    from stages.report.run import write_report
+
+    write_report(
+        metrics=list(sm.input.metrics),
+        errors=list(sm.input.errors),
+        training=list(sm.input.training),
+        sets=list(sm.params.sets),
+        skipped=dict(sm.params.skipped),
+        previews={k: (list(v[0]), list(v[1])) for k, v in dict(sm.params.previews).items()},
+        split=(list(sm.params.train_items), list(sm.params.test_items)),
+        out_tables=os.path.dirname(sm.output.summary),
+        out_figures={k: sm.output[k] for k in ("atlas", "wrinkles", "graft", "renders")},
+        progress=progress,
+    )
