@@ -63,18 +63,28 @@ def _function_available(module: str, function: str) -> str | None:
     return None
 
 
-def plan_test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
+#: Where the workflow renders the real-analog set (``evaluate.sets.real_analog: demo``).
+ANALOG_DIR = "results/analog/real_analog"
+
+
+def plan_test_sets(
+    sets_cfg: dict, variants, test_items, simulated: bool = True
+) -> tuple[dict, dict]:
     """The test sets to evaluate and the skipped ones.
 
     Parameters
     ----------
     sets_cfg : dict
         Config ``evaluate.sets``: ``renders`` (bool), and per external set either a bool
-        (menpo) or a folder path (real_analog, 300w_winks, pexels_*), ``null``/false = off.
+        (menpo) or a folder path (real_analog, 300w_winks, pexels_*), ``null``/false = off;
+        ``real_analog: demo`` is :data:`ANALOG_DIR`, which the workflow renders from the
+        simulated scan library (rule ``render_analog``).
     variants : list of str
         Render variants (each gives a set ``renders_<variant>``).
     test_items : list of str
         The held-out scatter items (``"3-of-3"``).
+    simulated : bool
+        Whether the scan library is simulated (``real_analog: demo`` needs it).
 
     Returns
     -------
@@ -98,10 +108,17 @@ def plan_test_sets(sets_cfg: dict, variants, test_items) -> tuple[dict, dict]:
         if needs_path and not isinstance(value, str):
             skipped[name] = f"evaluate.sets.{name} must be a folder path"
             continue
+        rendered = name == "real_analog" and value == "demo"
+        if rendered and not simulated:
+            skipped[name] = (
+                "real_analog: demo needs the simulated scan library (scans.source: demo)"
+            )
+            continue
+        path = ANALOG_DIR if rendered else path
         reason = _function_available(module, function)
         if reason is None and name == "menpo" and importlib.util.find_spec("menpo") is None:
             reason = "menpo is not installed (pip install -e '.[eval]')"
-        if reason is None and needs_path and not os.path.isdir(path):
+        if reason is None and needs_path and not rendered and not os.path.isdir(path):
             reason = f"folder {path} does not exist"
             if name == "real_analog":
                 reason += " (write it with python -m stages.evaluate.analog --out <folder>)"
@@ -271,6 +288,7 @@ def write_results(rows: list[dict], errors: dict, csv_path, npz_path) -> None:
 
 
 __all__ = [
+    "ANALOG_DIR",
     "COLUMNS",
     "EXTERNAL_SETS",
     "LIDS",

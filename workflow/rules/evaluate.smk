@@ -2,7 +2,7 @@
 # set, the tables and the figure panels of the HTML report (snakemake --report report.html).
 import importlib.util
 
-from stages.evaluate.evaluate import dlib_available, plan_test_sets
+from stages.evaluate.evaluate import ANALOG_DIR, dlib_available, plan_test_sets
 from stages.evaluate.renders import split_shards
 
 
@@ -30,7 +30,7 @@ def _evaluation_plan():
 EVAL_ENABLED, EVAL_SKIP, TRAIN_ITEMS, TEST_ITEMS = _evaluation_plan()
 if not EVAL_ENABLED:
     print(f"evaluation skipped: {EVAL_SKIP}", file=sys.stderr)
-TEST_SETS, SKIPPED_SETS = plan_test_sets(EVAL["sets"], VARIANTS, TEST_ITEMS)
+TEST_SETS, SKIPPED_SETS = plan_test_sets(EVAL["sets"], VARIANTS, TEST_ITEMS, SIMULATED)
 EVAL_MODELS = list(VARIANTS)
 if EVAL["baselines"]["dlib"]:
     _dlib_reason = dlib_available()
@@ -89,6 +89,33 @@ def evaluation_outputs():
         *expand("results/evaluation/{set}.csv", set=TEST_SETS),
         *expand("results/report/{figure}.png", figure=REPORT_PREVIEWS),
     ]
+
+
+rule render_analog:
+    input:
+        model="results/model/face_model.npz",
+        scans=expand("results/scans/{identity}", identity=EXPRESSION_IDENTITIES),
+        code=stage_modules("evaluate", "render", "facemodel", "mesh", "imageio"),
+    output:
+        directory(ANALOG_DIR),
+    log:
+        "logs/render_analog/real_analog.log",
+    benchmark:
+        "benchmarks/render_analog/real_analog.tsv"
+    params:
+        identities=EXPRESSION_IDENTITIES,
+        views=EVAL["analog_views"],
+        other_views=EVAL["analog_other_views"],
+        seed=config["seed"],
+        render=config["render"],
+    conda:
+        "../../environment.yml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    script:
+        "../scripts/render_analog.py"
 
 
 rule train_landmarks:
