@@ -78,10 +78,14 @@ def test_tables_order_models_and_mark_missing_metrics():
 
 def test_test_sets_skip_with_reasons(tmp_path):
     cfg = {"renders": True, "menpo": False, "300w_winks": str(tmp_path / "nowhere")}
+    cfg["real_analog"] = "demo"
     sets, skipped = plan_test_sets(cfg, ["base", "full"], ["3-of-3"])
     assert sets["renders_full"]["folders"] == ["results/renders/full/3-of-3"]
-    assert set(sets) == {"renders_base", "renders_full"}
+    assert set(sets) == {"renders_base", "renders_full", "real_analog"}
+    assert sets["real_analog"]["path"] == "results/analog/real_analog"
     assert "does not exist" in skipped["300w_winks"]
+    _, skipped = plan_test_sets(cfg, ["full"], ["3-of-3"], simulated=False)
+    assert "simulated scan library" in skipped["real_analog"]
 
 
 TINY = """\
@@ -105,7 +109,9 @@ evaluate:
   test_shards: 1
   model: {crop_size: 32, channels: [8, 16], hidden: 16, eyelid_points: 3}
   train: {epochs: 2, batch_size: 4, threads: 1}
-  sets: {renders: true, menpo: true, 300w_winks: no/such/folder}
+  sets: {renders: true, menpo: true, real_analog: demo, 300w_winks: no/such/folder}
+  analog_views: 1
+  analog_other_views: 0
   baselines: {dlib: true}
 """
 

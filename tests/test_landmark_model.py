@@ -112,7 +112,7 @@ NO_AUG = {"shift": 0.0, "scale": 0.0, "rotate": 0.0, "contrast": 0.0}
 @pytest.fixture(scope="module")
 def dots(tmp_path_factory):
     folder = tmp_path_factory.mktemp("dots")
-    data = dot_set(folder, 48)
+    data = dot_set(folder, 32)
     crops, frames = LM.read_crops(data, TINY)
     y = LM.to_normalised(LM.targets(data, TINY), frames)
     return data, crops, y

@@ -1,94 +1,11 @@
 # Evaluation and the ablation: a landmark CNN per render variant, every model on every test
 # set, the tables and the figure panels of the HTML report (snakemake --report report.html).
-import importlib.util
 
-from stages.evaluate.evaluate import ANALOG_DIR, dlib_available, plan_test_sets
-from stages.evaluate.renders import split_shards
+
+include: "evaluate_common.smk"
 
 
 report: "../report/workflow.rst"
-
-
-EVAL = config["evaluate"]
-
-
-def _evaluation_plan():
-    """(enabled, reason, train items, test items): evaluation needs renders, shards and torch."""
-    items = gather.render("{scatteritem}")
-    if not EVAL["enabled"]:
-        return False, "evaluate.enabled is false", [], []
-    if not (config["render_shards"]["enabled"] and EXPRESSION_IDENTITIES):
-        return False, "no render shards (render_shards.enabled, expression identities)", [], []
-    if len(items) <= EVAL["test_shards"]:
-        return False, f"{len(items)} render shard(s), need test_shards + 1", [], []
-    if importlib.util.find_spec("torch") is None:
-        return False, "torch is not installed (pip install -e '.[eval]')", [], []
-    train, test = split_shards(items, EVAL["test_shards"])
-    return True, "", train, test
-
-
-EVAL_ENABLED, EVAL_SKIP, TRAIN_ITEMS, TEST_ITEMS = _evaluation_plan()
-if not EVAL_ENABLED:
-    print(f"evaluation skipped: {EVAL_SKIP}", file=sys.stderr)
-TEST_SETS, SKIPPED_SETS = plan_test_sets(EVAL["sets"], VARIANTS, TEST_ITEMS, SIMULATED)
-EVAL_MODELS = list(VARIANTS)
-if EVAL["baselines"]["dlib"]:
-    _dlib_reason = dlib_available()
-    if _dlib_reason is None:
-        EVAL_MODELS.append("dlib")
-    else:
-        SKIPPED_SETS["dlib baseline"] = _dlib_reason
-
-
-def train_shards(wildcards):
-    return [f"results/renders/{wildcards.variant}/{item}" for item in TRAIN_ITEMS]
-
-
-def test_set_inputs(wildcards):
-    """Every test set's files: held-out shard folders and the configured external folders."""
-    files = []
-    for spec in TEST_SETS.values():
-        files += spec.get("folders", [])
-        if spec.get("path"):
-            files.append(spec["path"])
-    return sorted(set(files))
-
-
-def model_checkpoint(wildcards):
-    if wildcards.model in VARIANTS:
-        return f"results/landmarks/{wildcards.model}/model.pt"
-    return []
-
-
-def report_previews():
-    """Preview images of the earlier stages, by figure: (paths, labels)."""
-    grafted = [i for i in IDENTITIES if i not in EXPRESSION_IDENTITIES]
-    sheets = [v for v in ("base", "full") if v in VARIANTS]
-    return {
-        "atlas": (atlas_outputs(), ATLAS_EXPRESSIONS),
-        "wrinkles": (
-            [f"results/wrinkles/{i}/preview.png" for i in EXPRESSION_IDENTITIES],
-            EXPRESSION_IDENTITIES,
-        ),
-        "graft": ([f"results/wrinkles/{i}/preview.png" for i in grafted], grafted),
-        "renders": (
-            [f"results/renders/{v}/{TEST_ITEMS[0]}" for v in sheets] if TEST_ITEMS else [],
-            [f"{v} ({TEST_ITEMS[0]})" for v in sheets] if TEST_ITEMS else [],
-        ),
-    }
-
-
-REPORT_PREVIEWS = report_previews()
-
-
-def evaluation_outputs():
-    if not EVAL_ENABLED:
-        return []
-    return [
-        "results/evaluation/summary.md",
-        *expand("results/evaluation/{set}.csv", set=TEST_SETS),
-        *expand("results/report/{figure}.png", figure=REPORT_PREVIEWS),
-    ]
 
 
 rule render_analog:
