@@ -189,6 +189,9 @@ def test_train_landmarks_writes_a_loadable_checkpoint(dots, tmp_path):
     assert summary["images"] == 10 and len(summary["losses"]) == 1
     net, meta = LM.load_checkpoint(tmp_path / "m.pt", expect_arch=TINY)
     assert meta["images"] == 10
+    # same data, config and seed: a byte-identical checkpoint
+    LT.train_landmarks(data, tmp_path / "m2.pt", TINY, cfg, seed=0, progress=lambda s: 0)
+    assert (tmp_path / "m.pt").read_bytes() == (tmp_path / "m2.pt").read_bytes()
 
 
 # ----------------------------------------------------------------------------- render shards

@@ -273,8 +273,12 @@ def evaluate_model(
     return rows, errors
 
 
-def write_results(rows: list[dict], errors: dict, csv_path, npz_path) -> None:
-    """Metric rows as CSV and per-image NMEs as npz (atomically)."""
+def write_results(rows: list[dict], errors: dict, csv_path, nme_path) -> None:
+    """Metric rows as CSV and per-image NMEs as a long CSV ``set,image,nme`` (atomically).
+
+    Text, not npz: numpy's zip members carry the write time, so npz files of the same numbers
+    differ byte for byte between runs.
+    """
     import pandas as pd
 
     from stages.io import atomic_path
@@ -282,9 +286,15 @@ def write_results(rows: list[dict], errors: dict, csv_path, npz_path) -> None:
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     with atomic_path(csv_path) as tmp:
         table.to_csv(tmp, index=False)
-    with atomic_path(npz_path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **{k: np.asarray(v) for k, v in errors.items()})
+    per_image = pd.DataFrame(
+        {
+            "set": np.repeat(list(errors), [len(v) for v in errors.values()]),
+            "image": np.concatenate([np.arange(len(v)) for v in errors.values()] or [[]]),
+            "nme": np.concatenate([np.asarray(v, float) for v in errors.values()] or [[]]),
+        }
+    )
+    with atomic_path(nme_path) as tmp:
+        per_image.to_csv(tmp, index=False, float_format="%.8g")
 
 
 __all__ = [

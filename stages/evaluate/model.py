@@ -17,6 +17,7 @@ it only where torch is installed (the ``eval`` extra).
 
 from __future__ import annotations
 
+import io
 import os
 
 import numpy as np
@@ -203,8 +204,13 @@ def save_checkpoint(path, model: LandmarkCNN, meta: dict | None = None) -> None:
         "state_dict": model.state_dict(),
         "meta": dict(meta or {}),
     }
+    # through a buffer: torch names the zip's root folder after the file, and atomic_path's
+    # temporary name is random, so saving to it directly would not be byte-reproducible
+    buf = io.BytesIO()
+    torch.save(payload, buf)
     with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getvalue())
 
 
 def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN, dict]:

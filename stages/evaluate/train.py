@@ -171,7 +171,8 @@ def train_landmarks(
     seed: int = 0,
     progress=print,
 ) -> dict:
-    """Train on a landmark set (with eyelids) and write the checkpoint; returns a summary."""
+    """Train on a landmark set (with eyelids) and write the checkpoint; returns a summary
+    (set, images, seed, train config, losses per epoch; also the checkpoint's ``meta``)."""
     arch = resolve_arch(arch)
     cfg = resolve_train(train_cfg)
     data = subsample(data, int(cfg["max_images"]))
@@ -182,13 +183,15 @@ def train_landmarks(
     y = to_normalised(targets(data, arch), frames)
     progress(f"{data.name}: {len(data)} training crops {crops.shape[1:]} read")
     model, losses = fit(crops, y, arch, cfg, seed=seed, progress=progress)
+    # no wall time in the outputs: the same config gives byte-identical files (timings are in
+    # the log and in benchmarks/)
     summary = {
         "set": data.name,
         "images": len(data),
         "seed": int(seed),
         "train": cfg,
         "losses": losses,
-        "seconds": time.perf_counter() - t0,
     }
     save_checkpoint(out_path, model, meta=summary)
+    progress(f"{data.name}: trained in {time.perf_counter() - t0:.1f} s")
     return summary

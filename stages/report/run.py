@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 
-import numpy as np
 import pandas as pd
 
 from stages.errors import InputError
@@ -16,8 +15,8 @@ from stages.report.tables import MODEL_ORDER, write_tables
 
 def _training_lines(training) -> list[str]:
     lines = [
-        "| model | training images | epochs | first / last L1 | seconds |",
-        "|---|---:|---:|---:|---:|",
+        "| model | training images | epochs | first / last L1 |",
+        "|---|---:|---:|---:|",
     ]
     for path in training:
         with open(path, encoding="utf-8") as fh:
@@ -25,7 +24,7 @@ def _training_lines(training) -> list[str]:
         losses = s.get("losses") or [float("nan")]
         lines.append(
             f"| {s.get('variant', s.get('set'))} | {s['images']} | {len(s['losses'])} | "
-            f"{losses[0]:.4f} / {losses[-1]:.4f} | {s['seconds']:.0f} |"
+            f"{losses[0]:.4f} / {losses[-1]:.4f} |"
         )
     return lines
 
@@ -47,7 +46,7 @@ def write_report(
     Parameters
     ----------
     metrics, errors : lists of paths
-        Every model's metrics CSV and per-image NME npz (same order).
+        Every model's metrics CSV and per-image NME CSV (``set,image,nme``), same order.
     training : list of paths
         ``train.json`` of every trained model.
     sets : list of str
@@ -86,9 +85,9 @@ def write_report(
     progress(f"tables: {len(written)} files in {out_tables}")
     per_model = {}
     for path in errors:
-        name = os.path.basename(path).removesuffix("_nme.npz")
-        with np.load(path) as z:
-            per_model[name] = {k: z[k] for k in z.files}
+        name = os.path.basename(path).removesuffix("_nme.csv")
+        table = pd.read_csv(path)
+        per_model[name] = {k: g["nme"].to_numpy() for k, g in table.groupby("set", sort=False)}
     order = sorted(per_model, key=lambda m: MODEL_ORDER.index(m) if m in MODEL_ORDER else 99)
     for s in sets:
         curves = {m: per_model[m][s] for m in order if s in per_model[m]}

@@ -69,7 +69,7 @@ rule evaluate_landmarks:
         code=stage_modules("evaluate", "facemodel"),
     output:
         metrics="results/evaluation/models/{model}.csv",
-        errors="results/evaluation/models/{model}_nme.npz",
+        errors="results/evaluation/models/{model}_nme.csv",
     log:
         "logs/evaluate_landmarks/{model}.log",
     benchmark:
@@ -94,7 +94,7 @@ rule evaluate_landmarks:
 rule report:
     input:
         metrics=expand("results/evaluation/models/{model}.csv", model=EVAL_MODELS),
-        errors=expand("results/evaluation/models/{model}_nme.npz", model=EVAL_MODELS),
+        errors=expand("results/evaluation/models/{model}_nme.csv", model=EVAL_MODELS),
         training=expand("results/landmarks/{variant}/train.json", variant=VARIANTS),
         previews=[p for paths, _ in REPORT_PREVIEWS.values() for p in paths],
         code=stage_modules("report", "evaluate"),
