@@ -20,6 +20,7 @@ include: "workflow/rules/clean.smk"
 include: "workflow/rules/wrinkles.smk"
 include: "workflow/rules/pool.smk"
 include: "workflow/rules/render.smk"
+include: "workflow/rules/evaluate.smk"
 
 
 rule all:

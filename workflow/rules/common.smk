@@ -262,6 +262,8 @@ def all_outputs():
         *cleaned_outputs(),
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
         *render_outputs(),
+        # evaluation and report (workflow/rules/evaluate.smk, included after this file)
+        *evaluation_outputs(),
     ]
 
 

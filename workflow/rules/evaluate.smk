@@ -1,0 +1,148 @@
+# Evaluation and the ablation: a landmark CNN per render variant, every model on every test
+# set, the tables and the figure panels of the HTML report (snakemake --report report.html).
+
+
+include: "evaluate_common.smk"
+
+
+report: "../report/workflow.rst"
+
+
+rule render_analog:
+    input:
+        model="results/model/face_model.npz",
+        scans=expand("results/scans/{identity}", identity=EXPRESSION_IDENTITIES),
+        code=stage_modules("evaluate", "render", "facemodel", "mesh", "imageio"),
+    output:
+        directory(ANALOG_DIR),
+    log:
+        "logs/render_analog/real_analog.log",
+    benchmark:
+        "benchmarks/render_analog/real_analog.tsv"
+    params:
+        identities=EXPRESSION_IDENTITIES,
+        views=EVAL["analog_views"],
+        other_views=EVAL["analog_other_views"],
+        seed=config["seed"],
+        render=config["render"],
+    conda:
+        "../../environment.yml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    script:
+        "../scripts/render_analog.py"
+
+
+rule train_landmarks:
+    input:
+        shards=train_shards,
+        code=stage_modules("evaluate", "facemodel"),
+    output:
+        model="results/landmarks/{variant}/model.pt",
+        summary="results/landmarks/{variant}/train.json",
+    log:
+        "logs/train_landmarks/{variant}.log",
+    benchmark:
+        "benchmarks/train_landmarks/{variant}.tsv"
+    params:
+        arch=EVAL["model"],
+        train=EVAL["train"],
+        seed=config["seed"],
+    conda:
+        "../../environment.yml"
+    threads: EVAL["train"].get("threads", 1)
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    wildcard_constraints:
+        variant=one_of(VARIANTS),
+    script:
+        "../scripts/train_landmarks.py"
+
+
+rule evaluate_landmarks:
+    input:
+        checkpoint=model_checkpoint,
+        sets=test_set_inputs,
+        code=stage_modules("evaluate", "facemodel"),
+    output:
+        metrics="results/evaluation/models/{model}.csv",
+        errors="results/evaluation/models/{model}_nme.csv",
+    log:
+        "logs/evaluate_landmarks/{model}.log",
+    benchmark:
+        "benchmarks/evaluate_landmarks/{model}.tsv"
+    params:
+        sets=TEST_SETS,
+        arch=EVAL["model"],
+        closed_eye_aperture=EVAL["closed_eye_aperture"],
+        threads=EVAL["train"].get("threads", 1),
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=20,
+    wildcard_constraints:
+        model=one_of(EVAL_MODELS),
+    script:
+        "../scripts/evaluate_landmarks.py"
+
+
+rule report:
+    input:
+        metrics=expand("results/evaluation/models/{model}.csv", model=EVAL_MODELS),
+        errors=expand("results/evaluation/models/{model}_nme.csv", model=EVAL_MODELS),
+        training=expand("results/landmarks/{variant}/train.json", variant=VARIANTS),
+        previews=[p for paths, _ in REPORT_PREVIEWS.values() for p in paths],
+        code=stage_modules("report", "evaluate"),
+    output:
+        summary=report(
+            "results/evaluation/summary.md", category="Metrics", labels={"table": "all sets"}
+        ),
+        tables=[
+            report(f"results/evaluation/{s}.csv", category="Metrics", labels={"table": s})
+            for s in TEST_SETS
+        ],
+        markdown=[f"results/evaluation/{s}.md" for s in TEST_SETS],
+        ced=[
+            report(
+                f"results/evaluation/ced_{s}.png",
+                caption="../report/ced.rst",
+                category="Metrics",
+                labels={"figure": f"CED {s}"},
+            )
+            for s in TEST_SETS
+        ],
+        atlas=report(
+            "results/report/atlas.png", caption="../report/atlas.rst", category="Tension atlas"
+        ),
+        wrinkles=report(
+            "results/report/wrinkles.png", caption="../report/wrinkles.rst", category="Wrinkle maps"
+        ),
+        graft=report(
+            "results/report/graft.png", caption="../report/graft.rst", category="Grafting"
+        ),
+        renders=report(
+            "results/report/renders.png", caption="../report/renders.rst", category="Renders"
+        ),
+    log:
+        "logs/report/report.log",
+    benchmark:
+        "benchmarks/report/report.tsv"
+    params:
+        sets=list(TEST_SETS),
+        skipped=SKIPPED_SETS,
+        previews=REPORT_PREVIEWS,
+        train_items=TRAIN_ITEMS,
+        test_items=TEST_ITEMS,
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    script:
+        "../scripts/report.py"
