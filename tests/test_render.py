@@ -420,3 +420,34 @@ def test_unknown_variant_and_config_key(demo_model, tmp_path, good_textures):
         "unknown render config key 'sampels'",
         config={"sampels": 4},
     )
+
+
+@pytest.mark.parametrize(
+    "cfg, words",
+    [
+        ({"denoise_quality": "ULTRA"}, "denoise_quality must be HIGH, BALANCED or FAST"),
+        ({"lighting": {"world_map_resolution": -1}}, "world_map_resolution must be an integer"),
+        ({"lighting": {"world_map_resolution": 2.5}}, "world_map_resolution must be an integer"),
+    ],
+)
+def test_render_speed_settings_are_validated(cfg, words):
+    with pytest.raises(InputError, match=words):
+        R.resolve_config(cfg)
+
+
+def test_render_speed_settings_reach_blender():
+    """The scene uses a fixed world importance map and the configured denoiser quality."""
+    import bpy
+
+    from stages.render import blender
+
+    cfg = R.resolve_config({"resolution": 32, "samples": 1, "denoise_quality": "fast"})
+    quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
+    uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
+    scene = blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg)
+    try:
+        assert bpy.context.scene.world.cycles.sampling_method == "MANUAL"
+        assert bpy.context.scene.world.cycles.sample_map_resolution == 512
+        assert bpy.context.scene.cycles.denoising_quality == "FAST"
+    finally:
+        scene.close()

@@ -77,6 +77,7 @@ class Scene:
         s.cycles.use_denoising = bool(cfg["denoise"])
         if cfg["denoise"]:
             s.cycles.denoiser = "OPENIMAGEDENOISE"
+            s.cycles.denoising_quality = cfg["denoise_quality"]
         s.cycles.max_bounces = int(cfg["max_bounces"])
         s.cycles.use_animated_seed = False
         s.render.resolution_x, s.render.resolution_y = cfg["resolution"]
@@ -278,6 +279,12 @@ class Scene:
         nt.links.new(mapping.outputs["Vector"], env.inputs["Vector"])
         nt.links.new(env.outputs["Color"], bg.inputs["Color"])
         self._env, self._mapping, self._bg = env, mapping, bg
+        res = int(self.config["lighting"]["world_map_resolution"])
+        if (
+            res > 0
+        ):  # a fixed, small importance map: rebuilt per image, so its size is per-image cost
+            world.cycles.sampling_method = "MANUAL"
+            world.cycles.sample_map_resolution = res
 
     # ------------------------------------------------------------------ update
     def _image(self, path, non_color: bool):

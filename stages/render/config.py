@@ -48,6 +48,8 @@ DEFAULTS = {
     "resolution": 256,  # int (square) or [width, height]
     "samples": 16,
     "denoise": True,
+    # OpenImageDenoise quality: HIGH | BALANCED | FAST
+    "denoise_quality": "BALANCED",
     "threads": 0,  # 0: Blender's automatic thread count
     "max_bounces": 4,
     "displacement": {
@@ -76,7 +78,14 @@ DEFAULTS = {
         "squint_share": 0.1,
         "neutral_share": 0.05,
     },
-    "lighting": {"hdris": None, "strength": [0.6, 1.4], "rotation": [0.0, 360.0]},
+    # world_map_resolution: side of the HDRI importance-sampling map; Cycles rebuilds it for
+    # every image (the world rotates), and its automatic size costs ~0.7 s a frame. 0: automatic
+    "lighting": {
+        "hdris": None,
+        "strength": [0.6, 1.4],
+        "rotation": [0.0, 360.0],
+        "world_map_resolution": 512,
+    },
     "tension": {},
     "skin": {"roughness": 0.45, "specular": 0.5},
     "hidden_materials": ["M_EyeOcclusion", "M_EyeBlend"],
@@ -165,6 +174,17 @@ def resolve_config(config: dict | None) -> dict:
         raise InputError(
             "render config displacement.subdivision must be simple or catmull_clark, got "
             f"{cfg['displacement']['subdivision']!r}"
+        )
+    if str(cfg["denoise_quality"]).upper() not in ("HIGH", "BALANCED", "FAST"):
+        raise InputError(
+            f"render config denoise_quality must be HIGH, BALANCED or FAST, got "
+            f"{cfg['denoise_quality']!r}"
+        )
+    cfg["denoise_quality"] = str(cfg["denoise_quality"]).upper()
+    wmr = cfg["lighting"]["world_map_resolution"]
+    if isinstance(wmr, bool) or int(wmr) != wmr or int(wmr) < 0:
+        raise InputError(
+            f"render config lighting.world_map_resolution must be an integer >= 0, got {wmr!r}"
         )
     if float(cfg["displacement"]["dicing_rate"]) <= 0:
         raise InputError("render config displacement.dicing_rate must be positive")

@@ -314,10 +314,13 @@ properties:
     default: {}
     description: >
       Scene and sampling settings passed to stages.render (see stages/render/config.py
-      DEFAULTS for every key: resolution, samples, denoise, threads, displacement method and
-      scale, camera distance/focal length/yaw/pitch ranges, head pose ranges, identity shape
-      spread, expression sampling with blink/wink/squint shares, HDRI names and strength,
-      skin roughness). Unknown keys are an error at load time.
+      DEFAULTS for every key: resolution, samples, denoise and denoise_quality (HIGH, BALANCED,
+      FAST), threads, displacement method and scale, camera distance/focal length/yaw/pitch
+      ranges, head pose ranges, identity shape spread, expression sampling with
+      blink/wink/squint shares, HDRI names and strength, lighting.world_map_resolution (the
+      HDRI importance map, rebuilt per image: 512 by default, 0 for Blender's automatic size,
+      which costs about 0.7 s per image), skin roughness). Unknown keys are an error at load
+      time.
   evaluate:
     type: object
     additionalProperties: false
