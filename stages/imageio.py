@@ -376,7 +376,7 @@ class BackgroundWriter:
             out.write("a.exr", albedo)
     """
 
-    def __init__(self, pending: int = 2):
+    def __init__(self, pending: int = 1):
         from concurrent.futures import ThreadPoolExecutor
 
         if pending < 1:

@@ -379,3 +379,17 @@ def test_background_writer_reraises_a_failed_write(tmp_path):
             out.write(tmp_path / "b.exr", np.full((4, 4), np.nan, np.float32))
     assert not (tmp_path / "b.exr").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["file"]
+
+
+def test_importing_stages_turns_numpy_hugepage_advice_off():
+    """stages/__init__ switches numpy's THP advice off (synchronous compaction costs)."""
+    import subprocess
+    import sys
+
+    code = "import stages, numpy; print(numpy.core.multiarray._get_madvise_hugepage())"
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "False", out.stderr
+    env["NUMPY_MADVISE_HUGEPAGE"] = "1"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "True", out.stderr

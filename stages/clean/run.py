@@ -335,7 +335,7 @@ def run_clean_textures(
     od = tile_paths(out_displacement, "cleaned displacement outputs", tiles)
     size = _image_size(ea[tiles[0]])
     stats, rows = {}, []
-    with BackgroundWriter(pending=2) as writer:  # encoding overlaps the next tile's work
+    with BackgroundWriter(pending=1) as writer:  # encoding overlaps the next tile's work
         for t in tiles:
             expr_a = _read_albedo(ea[t], size)
             expr_d = _read_displacement(ed[t], size)

@@ -202,7 +202,7 @@ def _simulate_into(
     preview = {}
     all_stats = {}
     # encoding runs on a background thread (OpenImageIO releases the GIL): a second core
-    with BackgroundWriter(pending=2) as writer:
+    with BackgroundWriter(pending=1) as writer:
         for si, (name, weights) in enumerate(scans):  # one scan after another bounds memory
             g = rng(seed, index, P_SCAN, si)
             verts = model.vertices(identity=person.coefficients, expression=weights or None)
