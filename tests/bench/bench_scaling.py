@@ -102,26 +102,12 @@ def case_tension_maps(size: int, n_expr: int, tmp: Path) -> dict:
 
 
 def case_aggregate(size: int, n_expr: int, tmp: Path) -> dict:
-    from stages.wrinkles import run_aggregate, wrinkle_map_paths
-    from tests.bench.bench_wrinkles import _write_inputs
+    from tests.bench.bench_wrinkles import _write_inputs, aggregate_from_paths
 
     paths = _write_inputs(str(tmp), n_expr, size)
 
-    def tiles(d):
-        return {int(k): v for k, v in d.items()}
-
     t0 = time.perf_counter()
-    run_aggregate(
-        {e: tiles(v) for e, v in paths["tension"].items()},
-        {e: tiles(v) for e, v in paths["albedo"].items()},
-        {e: tiles(v) for e, v in paths["displacement"].items()},
-        tiles(paths["neutral"]["albedo"]),
-        tiles(paths["neutral"]["displacement"]),
-        wrinkle_map_paths(tmp / "out", [1001]),
-        tmp / "out" / "manifest.json",
-        tmp / "out" / "preview.png",
-        temperature=0.05, threads=2, **QUIET,
-    )  # fmt: skip
+    aggregate_from_paths(paths, tmp / "out", threads=2)
     return {"seconds": time.perf_counter() - t0}
 
 

@@ -93,16 +93,24 @@ def _write_inputs(folder, X, S):
 
 
 def case_io(a):
-    from stages.wrinkles import run_aggregate, wrinkle_map_paths
-
     with open(os.path.join(a.folder, "paths.json")) as fh:
         paths = json.load(fh)
+
+    out = os.path.join(a.folder, "out")
+    t0 = time.perf_counter()
+    aggregate_from_paths(
+        paths, out, block_rows=a.block_rows, threads=a.threads, checksums=not a.no_checksums
+    )
+    return {"seconds": time.perf_counter() - t0, "maxrss_mb": _maxrss_mb()}
+
+
+def aggregate_from_paths(paths: dict, out, **kwargs) -> None:
+    """``run_aggregate`` on the files of :func:`_write_inputs`, outputs under ``out``."""
+    from stages.wrinkles import run_aggregate, wrinkle_map_paths
 
     def tiles(d):
         return {int(k): v for k, v in d.items()}
 
-    out = os.path.join(a.folder, "out")
-    t0 = time.perf_counter()
     run_aggregate(
         {e: tiles(v) for e, v in paths["tension"].items()},
         {e: tiles(v) for e, v in paths["albedo"].items()},
@@ -113,12 +121,9 @@ def case_io(a):
         os.path.join(out, "manifest.json"),
         os.path.join(out, "preview.png"),
         temperature=0.05,
-        block_rows=a.block_rows,
-        threads=a.threads,
-        checksums=not a.no_checksums,
         progress=lambda *_: None,
+        **kwargs,
     )
-    return {"seconds": time.perf_counter() - t0, "maxrss_mb": _maxrss_mb()}
 
 
 def case_raster(a):
