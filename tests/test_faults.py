@@ -46,6 +46,8 @@ render_shards:
 render:
   resolution: 32
   samples: 1
+evaluate:
+  enabled: false  # these tests plan the pipeline's jobs; the evaluation has its own tests
 """
 CONFIG = ("--configfile", "config/tiny.yaml")
 WRINKLE_TARGETS = ("results/wrinkles/id000/manifest.json", "results/wrinkles/id001/manifest.json")
