@@ -241,9 +241,12 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
     OSError
         OpenImageIO failed to write the file (the destination is left untouched).
     """
-    path = os.fspath(path)
+    _write_hwc(os.fspath(path), _as_hwc(array), dtype, compression)
+
+
+def _write_hwc(path: str, a: np.ndarray, dtype, compression) -> None:
+    """:func:`write_image` of an array :func:`_as_hwc` has already checked."""
     ext = os.path.splitext(path)[1].lower()
-    a = _as_hwc(array)
     h, w, c = a.shape
     names = _CHANNEL_NAMES[:c]
 
@@ -389,11 +392,13 @@ class BackgroundWriter:
         while len(self._futures) > keep:
             self._futures.pop(0).result()
 
-    def write(self, path, array, **kwargs) -> None:
-        """Queue ``write_image(path, array, **kwargs)``; checks the array now, writes later."""
+    def write(self, path, array, dtype: str | None = None, compression: str | None = None) -> None:
+        """Queue ``write_image(path, array, dtype, compression)``; checks the array now."""
         a = _as_hwc(array)  # bad arrays fail here, in the caller's frame
         self._drain(self._pending - 1)
-        self._futures.append(self._pool.submit(write_image, path, a, **kwargs))
+        self._futures.append(
+            self._pool.submit(_write_hwc, os.fspath(path), a, dtype, compression)
+        )
 
     def close(self) -> None:
         """Wait for every queued write; re-raise the first failure."""

@@ -179,13 +179,13 @@ def render_analog(
         world_to_camera,
     )
     from stages.render.shard import (
-        _kept_topology,
-        _replace_dir,
-        _stage_udim,
         check_textures,
         contact_sheet,
         face_classes,
         image_truth,
+        kept_topology,
+        replace_dir,
+        stage_udim,
     )
 
     if int(views) < 0 or int(other_views) < 0 or int(views) + int(other_views) == 0:
@@ -215,7 +215,7 @@ def render_analog(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     stage = tmp / ".textures"
-    keep, indices, offsets, corner_uvs = _kept_topology(model, cfg["hidden_materials"])
+    keep, indices, offsets, corner_uvs = kept_topology(model, cfg["hidden_materials"])
     mats = [
         (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
         for n in model.materials
@@ -251,7 +251,7 @@ def render_analog(
             K = intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"])
             if current != (identity, scan):
                 scene.release_images()
-                udim = _stage_udim(textures[(identity, scan)], os.fspath(stage / identity / scan))
+                udim = stage_udim(textures[(identity, scan)], os.fspath(stage / identity / scan))
                 scene.set_textures(udim)
                 current = (identity, scan)
             scene.set_mesh(world, zeros, zeros)
@@ -317,7 +317,7 @@ def render_analog(
         }
         write_text(os.fspath(tmp / "manifest.json"), json.dumps(manifest, indent=1))
         shutil.rmtree(stage, ignore_errors=True)
-        _replace_dir(os.fspath(tmp), os.fspath(out_dir))
+        replace_dir(os.fspath(tmp), os.fspath(out_dir))
     finally:
         if scene is not None:
             scene.close()

@@ -142,7 +142,7 @@ def face_classes(model, faces_keep: np.ndarray) -> np.ndarray:
     return classes[faces_keep]
 
 
-def _kept_topology(model, hidden):
+def kept_topology(model, hidden):
     """Faces without hidden materials: (keep (F,) bool, indices, offsets, corner uvs)."""
     hidden_idx = [k for k, n in enumerate(model.materials) if n in set(hidden)]
     keep = ~np.isin(model.face_materials, hidden_idx)
@@ -211,7 +211,7 @@ def contact_sheet(images: list, columns: int, thumb: int = 128) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- staging
-def _stage_udim(maps: dict, folder: str) -> dict:
+def stage_udim(maps: dict, folder: str) -> dict:
     """Symlink (or copy) one identity's maps as ``<kind>.<tile>.exr``; kind -> first tile path."""
     os.makedirs(folder, exist_ok=True)
     out = {}
@@ -250,7 +250,7 @@ def remove_stale_partials(out_dir, shard_name: str, variants) -> list:
     return removed
 
 
-def _replace_dir(tmp: str, final: str) -> None:
+def replace_dir(tmp: str, final: str) -> None:
     old = None
     if os.path.exists(final):
         old = f"{final}.old-{os.getpid()}"
@@ -337,7 +337,7 @@ def render_shard(
 
     tparams = TensionParams.from_dict(cfg["tension"])
     graph = VertexGraph(model.edges, model.n_vertices)
-    keep, indices, offsets, corner_uvs = _kept_topology(model, cfg["hidden_materials"])
+    keep, indices, offsets, corner_uvs = kept_topology(model, cfg["hidden_materials"])
     face_mats = model.face_materials[keep]
     mats = [
         (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
@@ -386,7 +386,7 @@ def render_shard(
             progress,
         )
         for v in variants:
-            _replace_dir(tmp_dirs[v], os.path.join(out_dir, v, shard_name))
+            replace_dir(tmp_dirs[v], os.path.join(out_dir, v, shard_name))
     finally:
         if scene is not None:
             scene.close()
@@ -434,7 +434,7 @@ def _render_images(
         world, cam_m, w2c, K = g["world"], g["camera_matrix"], g["world_to_camera"], g["K"]
         if p["identity"] != current_identity:
             scene.release_images()
-            udim = _stage_udim(textures[p["identity"]], os.path.join(stage, p["identity"]))
+            udim = stage_udim(textures[p["identity"]], os.path.join(stage, p["identity"]))
             scene.set_textures(udim)
             current_identity = p["identity"]
         scene.set_mesh(world, comp, expa)
