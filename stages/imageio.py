@@ -396,9 +396,7 @@ class BackgroundWriter:
         """Queue ``write_image(path, array, dtype, compression)``; checks the array now."""
         a = _as_hwc(array)  # bad arrays fail here, in the caller's frame
         self._drain(self._pending - 1)
-        self._futures.append(
-            self._pool.submit(_write_hwc, os.fspath(path), a, dtype, compression)
-        )
+        self._futures.append(self._pool.submit(_write_hwc, os.fspath(path), a, dtype, compression))
 
     def close(self) -> None:
         """Wait for every queued write; re-raise the first failure."""
