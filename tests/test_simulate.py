@@ -70,8 +70,7 @@ def expected_files(scans, tiles, expressions):
                 for n in ("albedo", "displacement", "raw_albedo", "raw_displacement")
             }
             files.add(f"truth/{s}/artefacts.{t}.png")
-    for t in tiles:
-        files |= {f"neutral/clean_albedo.{t}.exr", f"neutral/clean_displacement.{t}.exr"}
+    files.add("neutral/edit_mask.png")  # the artist's edit layer, scan UV
     for e in expressions:
         files.add(f"truth/{e}/tension.npy")
         for t in tiles:
@@ -96,13 +95,16 @@ def test_layout_and_readers(demo_lib, demo_model):
     for scan in manifest["scans"]:
         mesh = read_mesh(root / scan / "scan.obj")
         assert mesh.uvs is not None and mesh.n_faces > 0
-        assert read_image(root / scan / "albedo.exr", channels=3, size=SIZE).min() >= 0
-        read_image(root / scan / "displacement.exr", channels=1, size=SIZE)
+        assert read_image(root / scan / "albedo.exr", channels=3, size=2 * SIZE).min() >= 0
+        read_image(root / scan / "displacement.exr", channels=1, size=2 * SIZE)
         lm = json.loads((root / scan / "landmarks.json").read_text())
         assert lm["convention"] == "ibug68" and np.shape(lm["points"]) == (68, 3)
-    for t in manifest["tiles"]:
-        read_image(root / "neutral" / f"clean_albedo.{t}.exr", channels=3, size=SIZE)
-        read_image(root / "neutral" / f"clean_displacement.{t}.exr", channels=1, size=SIZE)
+    # the edit layer marks the neutral's artefacts in the scan atlas, nothing in model UV
+    edit = read_image(root / "neutral" / "edit_mask.png", channels=1, size=2 * SIZE)[..., 0]
+    truth_scan = read_image(root / "truth" / "neutral" / "artefacts_scan.png")[..., 0]
+    assert np.array_equal(edit > 0.5, truth_scan > 0.5) and (edit > 0.5).sum() > 50
+    assert set(manifest["wrinkle_energy_mm"]) == set(EXPRS)
+    assert all(v > 0 for v in manifest["wrinkle_energy_mm"].values())
     preview = read_image(root / "preview.png")
     assert preview.shape[1] == 3 * preview.shape[0] and preview.std() > 0.01
     ident = load_truth(root)
@@ -245,11 +247,7 @@ def test_artefacts_only_inside_mask(demo_lib, demo_model, scan):
         assert mask.sum() > 500
         assert 0 < inside < 0.35 * mask.sum()  # mostly hairline/ears/neck, a few on the face
     scan_mask = read_image(p["artefacts_scan"])
-    assert scan_mask.shape[:2] == (SIZE, SIZE) and scan_mask.max() == 1.0
-    if scan == "neutral":
-        for key in ("albedo", "displacement"):
-            clean = read_image(root / "neutral" / f"clean_{key}.1001.exr")
-            np.testing.assert_array_equal(clean, read_image(p[key][1001]))
+    assert scan_mask.shape[:2] == (2 * SIZE, 2 * SIZE) and scan_mask.max() == 1.0
 
 
 # ---------------------------------------------------------------- determinism

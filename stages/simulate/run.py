@@ -29,9 +29,20 @@ from .scan import apply_pose, build_geometry, random_pose
 from .skin import P_HAIR, P_PHASE, P_SCAN, sample_identity, tile_base
 from .wrinkles import expression_textures, tile_wrinkles, vertex_fields
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Height noise of the scan mesh along its normal (cm, standard deviation): a smooth waviness
+#: of 4-12 mm wavelengths (reconstruction smooths a scanner's noise over several samples). The
+#: displacement map is extracted relative to that mesh, as a scanner's is, so mesh plus map is
+#: the measured surface and the noise only reaches what reads the mesh alone (rigid alignment,
+#: model fit).
 SENSOR_NOISE_CM = 0.01
+SENSOR_NOISE_WAVELENGTH_CM = (0.4, 1.2)
+#: The scan mesh holds the true surface smoothed over this scale (cm, Gaussian sigma); finer
+#: relief (pores, furrow profiles) is only in its displacement map.
+MESH_DETAIL_CM = 0.15
 LANDMARK_NOISE_CM = 0.08  # per axis: about 1.4 mm in 3D
+#: A scan texel belongs to the artist's edit layer when artefacts make up at least this share.
+EDIT_SHARE = 0.5
 
 
 def _json(path, obj) -> None:
@@ -56,6 +67,21 @@ def _file_list(root) -> dict[str, str]:
     return out
 
 
+def sensor_noise(g: np.random.Generator, points: np.ndarray, sigma: float, n_waves: int = 48):
+    """Smooth random height field at ``points``, (N, 3) -> (N,) float64 with std ``sigma``.
+
+    A sum of ``n_waves`` plane waves with random directions, phases and wavelengths in
+    :data:`SENSOR_NOISE_WAVELENGTH_CM` (a band-limited Gaussian field, vectorised).
+    """
+    direction = g.normal(size=(n_waves, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    lo, hi = SENSOR_NOISE_WAVELENGTH_CM
+    k = 2.0 * np.pi / g.uniform(lo, hi, n_waves)
+    phase = g.uniform(0.0, 2.0 * np.pi, n_waves)
+    waves = np.cos(np.asarray(points, np.float64) @ (direction * k[:, None]).T + phase)
+    return waves.sum(axis=1) * (sigma * np.sqrt(2.0 / n_waves))
+
+
 def _preview_tile(img: np.ndarray, size: int = 256) -> np.ndarray:
     img = np.asarray(img, dtype=np.float32)
     if img.ndim == 2:
@@ -74,6 +100,7 @@ def simulate_identity(
     identity_index: int,
     expressions: dict[str, dict[str, float]],
     texture_size: int = 1024,
+    scan_texture_scale: int = 2,
     mesh_format: str = "obj",
     write_landmarks: bool = True,
     subdivisions: int = 1,
@@ -95,7 +122,10 @@ def simulate_identity(
     expressions : dict of str -> dict of str -> float
         Posed expression name -> model shape weights; empty for a neutral-only identity.
     texture_size : int
-        Texels per tile edge of every texture (a power of two).
+        Texels per tile edge of every model-UV texture (a power of two).
+    scan_texture_scale : int
+        The scan textures (scan atlas) have ``scan_texture_scale * texture_size`` texels per
+        edge.
     mesh_format : ``"obj"`` or ``"ply"``
     write_landmarks : bool
         Write the noisy ``landmarks.json`` beside each scan.
@@ -114,7 +144,7 @@ def simulate_identity(
     Layout of ``<identity>/``::
 
         neutral/scan.obj, albedo.exr, displacement.exr, landmarks.json
-        neutral/clean_albedo.<tile>.exr, clean_displacement.<tile>.exr   (model UV)
+        neutral/edit_mask.png   (scan UV: the artist's edit layer, texels to repair)
         <expression>/scan.obj, albedo.exr, displacement.exr, landmarks.json
         manifest.json, preview.png
         truth/identity.json
@@ -125,6 +155,14 @@ def simulate_identity(
         truth/<expression>/wrinkle_displacement.<tile>.exr, wrinkle_albedo.<tile>.exr
         truth/<expression>/compression.<tile>.exr   (tension >= 0, unit direction x, y)
         truth/<expression>/tension.npy
+
+    The displacement map of a scan is its measured surface height relative to the scan mesh
+    (whose vertices carry sensor noise), so mesh plus map is the true surface. Scan textures
+    are ``scan_texture_scale`` times finer than the model's, as a scanner's photographs are
+    finer than the texture a pipeline bakes. The artist-clean neutral is not written: the
+    pipeline makes it from its own baked neutral and the edit layer, as a studio does. The
+    manifest's ``wrinkle_energy_mm`` gives, per posed expression, the RMS of the true wrinkle
+    displacement over the hockey-mask and neck texels.
     """
     expressions = check_sim_config(
         model, expressions=dict(expressions), texture_size=texture_size, mesh_format=mesh_format
@@ -145,6 +183,7 @@ def simulate_identity(
             index=int(identity_index),
             expressions=expressions,
             size=int(texture_size),
+            scan_size=int(texture_size) * int(scan_texture_scale),
             mesh_format=mesh_format,
             write_landmarks=write_landmarks,
             levels=int(subdivisions),
@@ -174,6 +213,7 @@ def _simulate_into(
     index: int,
     expressions: dict,
     size: int,
+    scan_size: int,
     mesh_format: str,
     write_landmarks: bool,
     levels: int,
@@ -201,6 +241,7 @@ def _simulate_into(
     scans = [(NEUTRAL, {})] + list(expressions.items())
     preview = {}
     all_stats = {}
+    energy = {}
     # encoding runs on a background thread (OpenImageIO releases the GIL): a second core
     with BackgroundWriter(pending=1) as writer:
         for si, (name, weights) in enumerate(scans):  # one scan after another bounds memory
@@ -220,18 +261,21 @@ def _simulate_into(
             vtile = uv_tile(geo.vertex_model_uv)
             ttile = uv_tile(geo.corner_model_uv.mean(axis=1))
             vdisp = np.zeros(len(geo.vertices), np.float32)
-            tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, size, 1001)
+            tri_s, bary_s = barycentric_lookup(geo.uvs, geo.tris, scan_size, 1001)
             tri_s, bary_s = tri_s.reshape(-1), bary_s.reshape(-1, 3)
             covered_s = np.flatnonzero(tri_s >= 0).astype(np.int32)
             texel_muv = np.einsum(
                 "nk,nkc->nc", bary_s[covered_s], geo.corner_model_uv[tri_s[covered_s]]
             )  # float64: model UVs need more than float32 at 4096 px texels of far tiles
             texel_tile = ttile[tri_s[covered_s]].astype(np.int16)
+            bary_c = bary_s[covered_s].astype(np.float32)  # kept for the mesh offset below
             del bary_s
-            scan_alb = np.zeros((size * size, 3), np.float32)
-            scan_disp = np.zeros((size * size, 1), np.float32)
-            scan_mask = np.zeros((size * size, 1), np.float32)
+            n_scan = scan_size * scan_size
+            scan_alb = np.zeros((n_scan, 3), np.float32)
+            scan_disp = np.zeros((n_scan, 1), np.float32)
+            scan_mask = np.zeros((n_scan, 1), np.float32)
             stats = {}
+            sq_sum, sq_n = 0.0, 0
             for tile in tiles:  # one tile at a time
                 base, atlas = bases[tile], atlases[tile]
                 wr = None
@@ -262,11 +306,12 @@ def _simulate_into(
                 writer.write(os.path.join(tdir, f"artefacts.{tile}.png"), mask)
                 if wr is None:
                     neutral_textures[tile] = (albedo, disp)
-                    writer.write(os.path.join(sdir, f"clean_albedo.{tile}.exr"), albedo)
-                    writer.write(os.path.join(sdir, f"clean_displacement.{tile}.exr"), disp)
                 else:
                     na, nd = neutral_textures[tile]
                     wrinkle_d = disp - nd
+                    zone = (base.masks[..., 0] | base.masks[..., 1]) & atlas.covered
+                    sq_sum += float(np.square(wrinkle_d[zone], dtype=np.float64).sum())
+                    sq_n += int(zone.sum())
                     writer.write(os.path.join(tdir, f"wrinkle_displacement.{tile}.exr"), wrinkle_d)
                     writer.write(os.path.join(tdir, f"wrinkle_albedo.{tile}.exr"), albedo - na)
                     comp = np.concatenate([wr.compression[..., None], wr.direction], axis=-1)
@@ -280,7 +325,10 @@ def _simulate_into(
                 # displacement at the scan vertices and raw textures at the scan texels of this tile
                 sel = np.flatnonzero(vtile == tile)
                 col, row = uv_to_pixel(geo.vertex_model_uv[sel], size, tile)
-                vdisp[sel] = sample_bilinear(disp, col, row)[:, 0]
+                sigma = MESH_DETAIL_CM / base.cm_per_texel
+                vdisp[sel] = sample_bilinear(
+                    cv2.GaussianBlur(disp, (0, 0), sigma)[..., None], col, row
+                )[:, 0]
                 tsel = np.flatnonzero(texel_tile == tile)
                 col, row = uv_to_pixel(texel_muv[tsel], size, tile)
                 dst = covered_s[tsel]
@@ -289,12 +337,20 @@ def _simulate_into(
                 scan_mask[dst] = sample_bilinear(mask.astype(np.float32, copy=False), col, row)
                 del albedo, disp, raw_a, raw_d, mask, wr
             all_stats[name] = stats
+            if weights:
+                energy[name] = round(10.0 * float(np.sqrt(sq_sum / max(sq_n, 1))), 6)
             _json(os.path.join(tdir, "artefacts.json"), stats)
 
             # geometry: displaced along normals, sensor noise, rigid pose
             normals = vertex_normals(geo.vertices, geo.tris)
-            pts = geo.vertices + normals * vdisp[:, None].astype(np.float64)
-            pts += g.normal(0.0, SENSOR_NOISE_CM, pts.shape)
+            offset = vdisp.astype(np.float64) + sensor_noise(g, geo.vertices, SENSOR_NOISE_CM)
+            pts = geo.vertices + normals * offset[:, None]
+            # the map holds the height above the (noisy) mesh: remove the mesh's own offset
+            tri_c = tri_s[covered_s]
+            scan_disp[covered_s, 0] -= np.einsum(
+                "nk,nk->n", bary_c, offset[geo.tris[tri_c]]
+            ).astype(np.float32)
+            del bary_c, tri_c
             pose = random_pose(g)
             _json(
                 os.path.join(tdir, "transform.json"),
@@ -308,15 +364,16 @@ def _simulate_into(
                     os.path.join(sdir, "landmarks.json"),
                     {"convention": "ibug68", "points": np.round(apply_pose(lm, pose), 6).tolist()},
                 )
-            cov = (tri_s >= 0).reshape(size, size)
-            pad = max(4, size // 128)
-            alb_img = pad_islands(scan_alb.reshape(size, size, 3), cov, iterations=pad)
-            disp_img = pad_islands(scan_disp.reshape(size, size, 1), cov, iterations=pad)
+            cov = (tri_s >= 0).reshape(scan_size, scan_size)
+            pad = max(4, scan_size // 128)
+            alb_img = pad_islands(scan_alb.reshape(scan_size, scan_size, 3), cov, iterations=pad)
+            disp_img = pad_islands(scan_disp.reshape(scan_size, scan_size, 1), cov, iterations=pad)
             writer.write(os.path.join(sdir, "albedo.exr"), alb_img)
             writer.write(os.path.join(sdir, "displacement.exr"), disp_img)
-            writer.write(
-                os.path.join(tdir, "artefacts_scan.png"), scan_mask.reshape(size, size) > 0.5
-            )
+            scan_art = scan_mask.reshape(scan_size, scan_size) >= EDIT_SHARE
+            writer.write(os.path.join(tdir, "artefacts_scan.png"), scan_art)
+            if si == 0:  # the artist marks the neutral's artefacts in the scan's own atlas
+                writer.write(os.path.join(sdir, "edit_mask.png"), scan_art)
             if si == 0:
                 preview["raw"] = _preview_tile(alb_img)
             total = sum(s["total"] for s in stats.values())
@@ -343,10 +400,12 @@ def _simulate_into(
         "model": model.name,
         "tiles": tiles,
         "texture_size": size,
+        "scan_texture_size": scan_size,
         "mesh_format": mesh_format,
         "scans": [NEUTRAL, *expressions],
         "expressions": expressions,
         "artefacts": all_stats,
+        "wrinkle_energy_mm": energy,
         "files": _file_list(root),
     }
     _json(os.path.join(root, "manifest.json"), manifest)
