@@ -22,8 +22,14 @@ the upper lid back to the parameter of the lower lid closes the eye exactly for 
 Expressions are smooth displacement fields in the parameter domain (plus a radial offset, and
 a rigid-rotation blend for the jaw), converted to 3D deltas by evaluating the surface, so their
 mesh tension is what a physical skin would show: the forehead compresses when the brows rise,
-the glabella when they lower, the crow's feet area in a squint, the nasolabial fold in a smile.
+the glabella when they lower, the crow's feet area in a squint, the nasolabial fold in a smile,
+the skin around the eye (lower lid, outer corner, below the brow) when the lids close.
 ``_R`` shapes are exact mirrors of the ``_L`` shapes through the grid's left/right vertex map.
+
+Behind the openings lie closed non-skin meshes, after the skin vertices and in no region: two
+eyeballs (materials ``M_EyeSclera``, ``M_EyeIris``, ``M_EyePupil``; UV tile 1002) whose fronts
+follow the closed lids just behind them, so an open eye shows the eyeball and a closed lid hides
+it, and the mouth interior (``M_MouthInterior``; tile 1003), whose lower part follows the jaw.
 
 Conventions follow ICT-FaceKit: cm, y up, the face looks toward +z, +x is the subject's left.
 """
@@ -34,7 +40,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from stages.facemodel.model import EYELID_NAMES, FaceModel
-from stages.mesh import Polygons
+from stages.mesh import Polygons, edges
 
 # ----------------------------------------------------------------------------- layout constants
 RHO = 9.0  #: face-plane scale (cm per radian): feature coordinate ``X = RHO * theta``
@@ -395,71 +401,153 @@ def _rest_v(lay):
 
 
 # ----------------------------------------------------------------------------- identity
-def _identity_modes(lay, base):
+def _identity_modes(lay, base, points=None):
     """Smooth identity deltas of the base (unopened) parameters.
 
     Parameters
     ----------
     base : (V, 3) float64
         The surface at the base parameters (slits closed), used for directions and scales.
+    points : tuple of four (n,) float arrays, optional
+        ``(X, v, theta, x)`` of further points off the grid (feature coordinate, base row
+        parameter, azimuth, x of the surface there): they get the same modes, moving as the
+        skin at those parameters would.
 
     Returns
     -------
     names : list of str
     modes : (I, V, 3) float64
+    point_modes : (I, n, 3) float64
+        Only with ``points``.
     """
-    X, Y, th = RHO * lay.theta0, lay.v0, lay.theta0
+    raw = _identity_fields(RHO * lay.theta0, lay.v0, lay.theta0, base[:, 0])
+    names = [f"id{i:02d}" for i in range(len(raw))]
+    if points is None:
+        return names, _orthogonalize(raw)
+    modes, point_modes = _orthogonalize(raw, _identity_fields(*points))
+    return names, modes, point_modes
+
+
+def _identity_fields(X, Y, th, x):
+    """The identity modes before orthogonalisation.
+
+    Parameters
+    ----------
+    X, Y, th, x : (n,) float
+        Feature coordinate, base row parameter, azimuth, and x of the base surface.
+
+    Returns
+    -------
+    (I, n, 3) float64
+    """
     V = len(X)
     radial = np.stack([np.sin(th), np.zeros(V), np.cos(th)], axis=-1)
     ex, ey, ez = np.eye(3)
     neck_w = 1.0 - _smoothstep(-10.5, -13.5, Y)  # 1 on the head, 0 down the neck
-    modes = [
-        # head width
-        0.42 * (base[:, 0] / 7.5)[:, None] * ex,
-        # face length: the chin and lower face move down
-        -0.55 * _smoothstep(1.0, -10.5, Y)[:, None] * ey,
-        # jaw width
-        0.45
-        * (base[:, 0] / 6.0 * _smoothstep(-3.0, -8.5, Y) * (1.0 - _smoothstep(-11.0, -16.0, Y)))[
-            :, None
+    return np.stack(
+        [
+            # head width
+            0.42 * (x / 7.5)[:, None] * ex,
+            # face length: the chin and lower face move down
+            -0.55 * _smoothstep(1.0, -10.5, Y)[:, None] * ey,
+            # jaw width
+            0.45
+            * (x / 6.0 * _smoothstep(-3.0, -8.5, Y) * (1.0 - _smoothstep(-11.0, -16.0, Y)))[:, None]
+            * ex,
+            # nose projection and length
+            (0.5 * ez - 0.15 * ey) * (_gauss(X, 1.3) * _bump_x(Y, -5.2, -2.9, 1.5))[:, None],
+            # nose width
+            0.3 * (X * _gauss(X, 2.0) * _gauss(Y + 3.6, 1.2))[:, None] * ex,
+            # brow ridge
+            0.35 * (_gauss(Y - 1.9, 0.9) * np.exp(-((X / 5.0) ** 4)))[:, None] * radial,
+            # cheek fullness
+            0.5 * (_pair(X, 3.9, 1.7) * _gauss(Y + 3.8, 1.7))[:, None] * radial,
+            # eye spacing
+            0.3 * (np.tanh(X / 1.0) * _pair(X, X_EYE, 1.8) * _gauss(Y, 1.6))[:, None] * ex,
+            # chin projection and height
+            (0.45 * ez - 0.25 * ey) * (_gauss(X, 2.0) * _gauss(Y + 10.0, 1.4))[:, None],
+            # forehead slope
+            -0.6 * (_bump_x(Y, 2.5, 9.5, 15.5) * np.clip(np.cos(th), 0.0, None) ** 2)[:, None] * ez,
+            # midface depth
+            0.5 * (_gauss(X, 4.0) * _gauss(Y + 4.0, 4.0) * neck_w)[:, None] * ez,
+            # lip fullness
+            0.35 * (_gauss(X, 1.9) * _gauss(Y - V_MOUTH, 0.9))[:, None] * radial,
         ]
-        * ex,
-        # nose projection and length
-        (0.5 * ez - 0.15 * ey) * (_gauss(X, 1.3) * _bump_x(Y, -5.2, -2.9, 1.5))[:, None],
-        # nose width
-        0.3 * (X * _gauss(X, 2.0) * _gauss(Y + 3.6, 1.2))[:, None] * ex,
-        # brow ridge
-        0.35 * (_gauss(Y - 1.9, 0.9) * np.exp(-((X / 5.0) ** 4)))[:, None] * radial,
-        # cheek fullness
-        0.5 * (_pair(X, 3.9, 1.7) * _gauss(Y + 3.8, 1.7))[:, None] * radial,
-        # eye spacing
-        0.3 * (np.tanh(X / 1.0) * _pair(X, X_EYE, 1.8) * _gauss(Y, 1.6))[:, None] * ex,
-        # chin projection and height
-        (0.45 * ez - 0.25 * ey) * (_gauss(X, 2.0) * _gauss(Y + 10.0, 1.4))[:, None],
-        # forehead slope
-        -0.6 * (_bump_x(Y, 2.5, 9.5, 15.5) * np.clip(np.cos(th), 0.0, None) ** 2)[:, None] * ez,
-        # midface depth
-        0.5 * (_gauss(X, 4.0) * _gauss(Y + 4.0, 4.0) * neck_w)[:, None] * ez,
-        # lip fullness
-        0.35 * (_gauss(X, 1.9) * _gauss(Y - V_MOUTH, 0.9))[:, None] * radial,
-    ]
-    names = [f"id{i:02d}" for i in range(len(modes))]
-    return names, _orthogonalize(np.stack(modes))
+    )
 
 
-def _orthogonalize(modes):
+def _orthogonalize(modes, *others):
     """Symmetric (Loewdin) orthogonalisation of (I, V, 3) modes, keeping each mode's norm.
 
     Of all orthogonal sets this one changes the modes least, so every mode keeps its meaning.
+    Each of ``others`` (I, n, 3) is mapped by the same linear combination of modes, and
+    returned after the orthogonalised modes.
     """
     flat = modes.reshape(len(modes), -1)
     norms = np.linalg.norm(flat, axis=1)
     w, U = np.linalg.eigh(flat @ flat.T)
     ortho = (U / np.sqrt(w)) @ U.T @ flat  # S^(-1/2) B: orthonormal rows
-    return (ortho * norms[:, None]).reshape(modes.shape)
+    out = (ortho * norms[:, None]).reshape(modes.shape)
+    if not others:
+        return out
+    mapped = [
+        (((U / np.sqrt(w)) @ U.T @ o.reshape(len(o), -1)) * norms[:, None]).reshape(o.shape)
+        for o in others
+    ]
+    return (out, *mapped)
 
 
 # ----------------------------------------------------------------------------- expressions
+def _jaw_weight(X, th, v, lower):
+    """Share of the jaw rotation, (...,): 1 on the chin and jaw, 0 above the mouth.
+
+    Parameters
+    ----------
+    X, th, v : (...,) float
+        Feature coordinate, azimuth and rest row parameter.
+    lower : (...,) float
+        1 on the lower side of the mouth slit, 0 on the upper side (0 or 1 on the skin; the
+        mouth interior ramps across the slit).
+
+    Returns
+    -------
+    (...,) float64
+    """
+    y_line = V_MOUTH + (JAW_PIVOT[1] - V_MOUTH) * _smoothstep(0.3, 1.45, np.abs(th))
+    d = v - y_line
+    w = 1.0 - _smoothstep(-4.5, 2.0, d)  # smooth transition over the cheeks
+    # along the mouth the weight jumps across the slit: the upper lip stays, the lower lip
+    # follows the jaw (a little less than the chin, so the chin skin stretches)
+    s = np.clip(np.abs(X) / X_MOUTH, 0.0, 1.0)
+    c = np.sqrt(1.0 - s * s) * _gauss(d, 2.5)
+    target = lower * (0.82 + 0.18 * _smoothstep(-0.3, -2.8, d))
+    w = w + (target - w) * c
+    # fade out behind the jaw (toward the ear) and down the neck below the jaw line
+    w = w * (1.0 - _smoothstep(1.0, 1.7, np.abs(th)))
+    jaw_line = -11.0 + 2.6 * np.sin(np.clip(np.abs(th), 0.0, 0.5 * np.pi)) ** 2
+    return w * _smoothstep(jaw_line - 5.5, jaw_line - 0.5, v)
+
+
+def _jaw_rotation(points, phi):
+    """Deltas of points rotated about the jaw axis (parallel to x through :data:`JAW_PIVOT`).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    phi : (n,) float
+        Rotation angle of every point (radians; positive opens the mouth).
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    rel = points - JAW_PIVOT
+    c, s = np.cos(phi), np.sin(phi)
+    y = rel[:, 1] * c - rel[:, 2] * s
+    z = rel[:, 1] * s + rel[:, 2] * c
+    return np.stack([rel[:, 0], y, z], axis=-1) + JAW_PIVOT - points
+
+
 class _Expr:
     """Evaluates expression shapes as 3D deltas of the template."""
 
@@ -489,30 +577,11 @@ class _Expr:
 
     def jaw_weight(self):
         """Share of the jaw rotation per vertex, (V,): 1 on the chin and jaw, 0 above the mouth."""
-        X, th = self.X, self.th
-        y_line = V_MOUTH + (JAW_PIVOT[1] - V_MOUTH) * _smoothstep(0.3, 1.45, np.abs(th))
-        d = self.v - y_line
-        w = 1.0 - _smoothstep(-4.5, 2.0, d)  # smooth transition over the cheeks
-        # along the mouth the weight jumps across the slit: the upper lip stays, the lower lip
-        # follows the jaw (a little less than the chin, so the chin skin stretches)
-        s = np.clip(np.abs(X) / X_MOUTH, 0.0, 1.0)
-        c = np.sqrt(1.0 - s * s) * _gauss(d, 2.5)
-        target = np.where(self.up_mouth, 0.0, 0.82 + 0.18 * _smoothstep(-0.3, -2.8, d))
-        w = w + (target - w) * c
-        # fade out behind the jaw (toward the ear) and down the neck below the jaw line
-        w = w * (1.0 - _smoothstep(1.0, 1.7, np.abs(th)))
-        jaw_line = -11.0 + 2.6 * np.sin(np.clip(np.abs(th), 0.0, 0.5 * np.pi)) ** 2
-        return w * _smoothstep(jaw_line - 5.5, jaw_line - 0.5, self.v)
+        return _jaw_weight(self.X, self.th, self.v, (~self.up_mouth).astype(np.float64))
 
     def rotate_jaw(self, angle):
         """Deltas of a blended rotation about the jaw axis, (V, 3)."""
-        phi = angle * self.jaw_weight()
-        rel = self.template - JAW_PIVOT
-        c, s = np.cos(phi), np.sin(phi)
-        y = rel[:, 1] * c - rel[:, 2] * s
-        z = rel[:, 1] * s + rel[:, 2] * c
-        new = np.stack([rel[:, 0], y, z], axis=-1) + JAW_PIVOT
-        return new - self.template
+        return _jaw_rotation(self.template, angle * self.jaw_weight())
 
     # -- left-side shapes (X > 0); the right ones are mirrored
     def browInnerUp(self):
@@ -547,14 +616,46 @@ class _Expr:
         return self.field(dX=-0.38 * medial * vert, dv=-0.5 * lat * vert)
 
     def eyeBlink(self):
-        """Upper lid down onto the (slightly raised) lower lid; the skin above stretches."""
+        """Lids closed by the orbicularis oculi, compressing the skin around the eye.
+
+        The upper lid stretches down over the eye onto the lower lid. The skin around the eye
+        is drawn toward the lid line: the lower lid skin compresses vertically as the skin
+        under it rises more than the lid margin, the skin lateral to the outer corner
+        compresses vertically (crow's feet), and the brow descends over a compressed band
+        between the lid crease and the brow. The slack comes from the forehead and the cheek,
+        which stretch slightly.
+        """
         X, d = self.X, self.d_eye
         hu, hl = _eye_profiles(X)
         left = X > 0
         hu, hl = np.where(left, hu, 0.0), np.where(left, hl, 0.0)
-        # the upper lid comes down to 80 % of the lower lid's drop, the lower lid rises 20 %
-        dv = np.where(self.up_eye, -(hu + 0.8 * hl) * _gauss(d, 1.3), 0.2 * hl * _gauss(d, 1.1))
-        return self.field(dv=dv)
+        # the lids meet at the base parameter of the slit plus a small rise of the lower lid
+        # (20 % of its opening), fading over the cheek; the upper lid's drop ends at the crease
+        rise = 0.2 * hl
+        dv = np.where(
+            self.up_eye,
+            -(hu + hl - rise) * (1.0 - _smoothstep(0.0, 1.1, d)),
+            rise * (1.0 - _smoothstep(0.0, 5.5, -d)),
+        )
+        window = _smoothstep(X_EYE_IN - 1.0, X_EYE_IN + 0.3, X) * (
+            1.0 - _smoothstep(X_EYE_OUT + 1.8, X_EYE_OUT + 4.5, X)
+        )
+        return self.field(dv=dv + window * self._orbicularis(0.12, 0.14))
+
+    def _orbicularis(self, upper, lower):
+        """Vertical contraction toward the lid line (``d = 0``), (V,) row deltas.
+
+        The skin within 1.9 cm above and 1.2 cm below the lid line is drawn toward it with a
+        uniform vertical strain (``-upper`` above, ``-lower`` below); beyond, the pull fades out
+        toward the hairline and the lower cheek (which stretch a little). Continuous across the
+        slits (it uses the base parameter), so it never opens a closed eye.
+        """
+        d = self.d_eye
+
+        def pull(u, plateau, end):
+            return u * (1.0 - _smoothstep(plateau, end, u))
+
+        return np.where(d > 0, -upper * pull(d, 1.9, 8.5), lower * pull(-d, 1.2, 5.5))
 
     def eyeWide(self):
         """Upper lid up, lower lid slightly down."""
@@ -564,17 +665,24 @@ class _Expr:
         return self.field(dv=dv)
 
     def eyeSquint(self):
-        """Lower lid up; skin under and lateral to the eye pulled toward it (crow's feet)."""
+        """Lower lid up; skin under the eye and beside the outer corner drawn toward the lid line.
+
+        Beside the outer corner the compression is mostly vertical (crow's feet).
+        """
         X, d, v = self.X, self.d_eye, self.v
         w = np.where(X > 0, self.lid_weight(X), 0.0)
         dv = np.where(self.up_eye, -0.08 * w * _gauss(d, 1.0), 0.16 * w * _gauss(d, 1.0))
         # skin under the eye rises toward the lower lid
         under = np.where(v < -0.3, _bump_x(-v, 0.3, 1.2, 4.0), 0.0)
         dv = dv + 0.14 * _gauss(X - X_EYE, 1.8) * _side(X) * under
-        # skin lateral to the outer corner is pulled toward it (crow's feet)
+        # the lateral orbicularis: skin beside the outer corner contracts toward the lid line
+        # and is pulled slightly toward the corner
+        window = _smoothstep(X_EYE, X_EYE_OUT, X) * (
+            1.0 - _smoothstep(X_EYE_OUT + 1.8, X_EYE_OUT + 4.5, X)
+        )
+        dv = dv + window * self._orbicularis(0.1, 0.08)
         lateral = _bump_x(X - X_EYE_OUT, 0.0, 1.4, 4.5) * _gauss(v - 0.15, 1.4)
-        dv = dv + 0.08 * lateral
-        return self.field(dX=-0.3 * lateral, dv=dv)
+        return self.field(dX=-0.15 * lateral, dv=dv)
 
     def cheekSquint(self):
         """Cheek up toward the eye: compression under the eye and at the outer corner."""
@@ -769,6 +877,322 @@ def _symmetrize(delta, mirror):
     return 0.5 * (delta + delta[..., mirror, :] * MIRROR)
 
 
+# ----------------------------------------------------------------------------- eyes and mouth
+#: materials, in ``face_materials`` order: the skin, the eyeball parts, the mouth interior
+MATERIALS = ("M_Skin", "M_EyeSclera", "M_EyeIris", "M_EyePupil", "M_MouthInterior")
+SKIN, SCLERA, IRIS, PUPIL, MOUTH = range(len(MATERIALS))
+EYE_TILE, MOUTH_TILE = 1002, 1003  #: UDIM tiles of the eyeballs and of the mouth interior
+PUPIL_RADIUS, IRIS_RADIUS = 0.2, 0.56  #: cm, seen from the front
+EYE_CLEARANCE = 0.15  #: cm between the eyeball's front and the closed lids
+#: cm between the mouth interior's front wall and the head surface without the lips (whose
+#: rolled-in margins reach 0.25 cm into it)
+MOUTH_CLEARANCE = 0.45
+
+
+def _front_z(prof, x, y, soft=True, iterations=12):
+    """Where the closed head surface lies in front of points of the front view.
+
+    The closed surface is the head at its base parameters (slits closed, lids and lips shut).
+    Solves ``x = r(theta, y) sin(theta)`` by Newton steps on the head wall below the cranial cap
+    (where ``y = v``).
+
+    Parameters
+    ----------
+    prof : _Profiles
+    x, y : (...,) float
+        Front-view coordinates (cm) of points on the face below ``Y_T``.
+    soft : bool
+        False: the surface without the soft features (lips, cheek fat), which the skin carries
+        around when it moves.
+
+    Returns
+    -------
+    z, theta : (...,) float64
+        Depth of the surface and its azimuth there.
+    """
+    x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
+    th = np.arcsin(np.clip(x / 9.5, -0.9, 0.9))
+    h = 1e-6
+
+    def at(t):
+        return _surface(prof, t, y, t, y, 0.0 if soft else -_soft(RHO * t, y))
+
+    for _ in range(iterations):  # a fixed number of vectorised Newton steps
+        f = at(th)[..., 0] - x
+        th = th - f * h / (at(th + h)[..., 0] - x - f)
+    return at(th)[..., 2], th
+
+
+def _polygons(*blocks):
+    """One :class:`Polygons` from (F_i, k_i) int arrays of equal-size faces, in order."""
+    sizes = np.concatenate([np.full(len(b), b.shape[1]) for b in blocks])
+    indices = np.concatenate([b.ravel() for b in blocks])
+    return Polygons(indices, np.concatenate([[0], np.cumsum(sizes)]))
+
+
+def _shell_topology(n_rings, n_lon):
+    """Faces and latitude-longitude UVs of a closed shell of rings around two poles.
+
+    Vertex 0 is the front pole, ring ``k = 1..n_rings`` holds vertices
+    ``1 + (k - 1) * n_lon + j`` (``j`` counter-clockwise seen from the front), the last vertex
+    is the back pole. UV row ``k`` (0: front pole, ``n_rings + 1``: back pole) and column ``j``
+    give UV index ``k * (n_lon + 1) + j``.
+
+    Returns
+    -------
+    faces, uv_faces : tuple of (F_i, k_i) int64 arrays
+        The front fan (triangles), the ring quads and the back fan (triangles), outward
+        oriented for a shell whose rings run counter-clockwise seen from the front.
+    uvs : ((n_rings + 2) * (n_lon + 1), 2) float64
+        In the unit square; counter-clockwise faces.
+    level : (F,) int64
+        The outer ring of every face (the back pole counts as ring ``n_rings + 1``).
+    """
+    j = np.arange(n_lon)
+    k = np.arange(1, n_rings)[:, None]
+
+    def ring(k_, j_):
+        return 1 + (k_ - 1) * n_lon + j_ % n_lon
+
+    back = 1 + n_rings * n_lon
+    faces = (
+        np.stack([np.zeros(n_lon, np.int64), ring(1, j), ring(1, j + 1)], 1),
+        np.stack([ring(k, j), ring(k + 1, j), ring(k + 1, j + 1), ring(k, j + 1)], -1).reshape(
+            -1, 4
+        ),
+        np.stack([ring(n_rings, j), np.full(n_lon, back), ring(n_rings, j + 1)], 1),
+    )
+
+    def uv(k_, j_):
+        return k_ * (n_lon + 1) + j_
+
+    uv_faces = (
+        np.stack([uv(0, j), uv(1, j), uv(1, j + 1)], 1),
+        np.stack([uv(k, j), uv(k + 1, j), uv(k + 1, j + 1), uv(k, j + 1)], -1).reshape(-1, 4),
+        np.stack([uv(n_rings, j), uv(n_rings + 1, j), uv(n_rings, j + 1)], 1),
+    )
+    rows, cols = np.meshgrid(np.arange(n_rings + 2), np.arange(n_lon + 1), indexing="ij")
+    u = cols / n_lon
+    u[[0, -1]] += 0.5 / n_lon  # a pole's UV sits between the two ring vertices of its triangle
+    u[[0, -1], -1] = u[[0, -1], -2]  # (the pole rows' last column is unused)
+    uvs = np.stack([u.ravel(), 1.0 - rows.ravel() / (n_rings + 1)], axis=-1)
+    level = np.concatenate([np.ones(n_lon), np.repeat(np.arange(2, n_rings + 1), n_lon)])
+    level = np.concatenate([level, np.full(n_lon, n_rings + 1)]).astype(np.int64)
+    return faces, uv_faces, uvs, level
+
+
+def _shell(prof, centre, radii, n_lon, clearance, rim_drop, back_rings, back_depth, soft=True):
+    """Vertices of a closed sphere-like shell just behind the closed head surface.
+
+    Seen from the front the shell's rings are ellipses around ``centre``; its front follows the
+    closed surface ``clearance`` behind it (receding by up to ``rim_drop`` toward the rim, so
+    it rounds off), and its back closes in a half-ellipsoid ``back_depth`` deep.
+
+    Parameters
+    ----------
+    prof : _Profiles
+    centre : (2,) float
+        Front-view position (x, y) of the front pole.
+    radii : (n, 2) float
+        Half axes (x, y) of the front rings, growing outward; the last ring is the rim.
+    n_lon : int
+        Vertices per ring (a multiple of 4: the rings are symmetric about both axes).
+    back_rings : int
+        Rings of the back half, the rim excluded (``back_rings - 1`` rings, then the back pole).
+    soft : bool
+        Whether the front follows the surface with its soft features (see :func:`_front_z`).
+
+    Returns
+    -------
+    (2 + (n + back_rings - 1) * n_lon, 3) float64
+        In the vertex order of :func:`_shell_topology`.
+    """
+    centre = np.asarray(centre, np.float64)
+    psi = 2.0 * np.pi * np.arange(n_lon) / n_lon
+    offset = radii[:, None, :] * np.stack([np.cos(psi), np.sin(psi)], axis=-1)  # (n, n_lon, 2)
+    t = np.hypot(radii[:, 0] / radii[-1, 0], radii[:, 1] / radii[-1, 1]) / np.sqrt(2.0)
+    beta = 0.5 * np.pi * np.arange(1, back_rings) / back_rings
+    xy = centre + np.concatenate([offset, np.cos(beta)[:, None, None] * offset[-1]])
+    z_front, _ = _front_z(prof, xy[: len(radii), :, 0], xy[: len(radii), :, 1], soft)
+    z_front = z_front - clearance - rim_drop * t[:, None] ** 3
+    z_back = z_front[-1] - back_depth * np.sin(beta)[:, None]
+    z = np.concatenate([z_front, z_back])
+    z_pole = _front_z(prof, centre[0], centre[1], soft)[0] - clearance
+    rings = np.concatenate([xy, z[..., None]], axis=-1).reshape(-1, 3)
+    front = np.array([[centre[0], centre[1], z_pole]])
+    back = np.array([[centre[0], centre[1], z_front[-1].mean() - back_depth]])
+    return np.concatenate([front, rings, back])
+
+
+def _smooth(values, edge_list, iterations):
+    """Average every vertex value with its neighbours' values, ``iterations`` times.
+
+    Parameters
+    ----------
+    values : (n,) float
+    edge_list : (E, 2) int
+    iterations : int
+
+    Returns
+    -------
+    (n,) float64
+    """
+    n = len(values)
+    a, b = edge_list[:, 0], edge_list[:, 1]
+    degree = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    for _ in range(iterations):  # a handful of sweeps, each vectorised over the edges
+        total = np.bincount(a, values[b], n) + np.bincount(b, values[a], n)
+        values = (values + total) / (1.0 + degree)
+    return values
+
+
+def _tile_origin(tile):
+    """(2,) UV of the lower left corner of a UDIM tile."""
+    return np.array([(tile - 1001) % 10, (tile - 1001) // 10], dtype=np.float64)
+
+
+def _mirror_faces(blocks, offset):
+    """Faces of a mirrored copy: every face reversed (so it stays outward) and offset."""
+    return tuple(b[:, ::-1] + offset for b in blocks)
+
+
+def _sub_meshes(lay, prof, template, resolution):
+    """Eyeballs and the mouth interior: closed non-skin meshes behind the openings.
+
+    Each eyeball is a sphere-like shell behind its lid opening: seen from the front its front
+    pole is the pupil centre, at the centre of the opening, and the iris a disc around it (the
+    eye looks along +z); its front follows the closed lids :data:`EYE_CLEARANCE` behind them,
+    so the open eye shows it everywhere in the opening and a closed lid covers it. The mouth
+    interior is a closed cavity behind the lips whose front wall reaches past the mouth corners
+    (:data:`MOUTH_CLEARANCE`); the part below the mouth follows the jaw.
+
+    Parameters
+    ----------
+    lay : _Layout
+    prof : _Profiles
+    template : (V_skin, 3) float
+        The skin template (mean face).
+    resolution : int
+
+    Returns
+    -------
+    dict with
+        ``vertices`` (P, 3); ``faces``, ``uv_faces`` (Polygons, local indices); ``uvs`` (U, 2);
+        ``materials`` (F_p,) indices into :data:`MATERIALS`; ``mirror`` (P,) local mirror map;
+        ``eyes`` (``"L"``/``"R"`` -> local vertex indices); ``mouth`` (local vertex indices);
+        ``jaw`` (P,) share of the jaw rotation (0 on the eyeballs); ``mouth_theta`` azimuth
+        of the skin in front of every mouth interior vertex; ``eye_front`` (local indices of
+        the left eyeball's front) and ``eye_theta`` (the azimuth of the skin in front of them).
+    """
+    n_lon = 24 * resolution
+    # --- the left eyeball; the right one is its mirror image
+    lids = np.concatenate([lay.eyelids["upper_L"], lay.eyelids["lower_L"]])
+    lo, hi = template[lids, :2].min(axis=0), template[lids, :2].max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    rim = half + np.array([0.35, 0.55])  # past the corners; room for a wide-open upper lid
+    r_pupil = np.linspace(0.0, PUPIL_RADIUS, 2 * resolution + 1)[1:]
+    r_iris = np.linspace(PUPIL_RADIUS, IRIS_RADIUS, 3 * resolution + 1)[1:]
+    s = np.linspace(0.0, 1.0, 5 * resolution + 1)[1:, None]
+    radii = np.concatenate(
+        [
+            np.repeat(np.r_[r_pupil, r_iris][:, None], 2, axis=1),
+            IRIS_RADIUS + s * (rim - IRIS_RADIUS),
+        ]
+    )
+    back_rings = 3 * resolution
+    eye = _shell(prof, centre, radii, n_lon, EYE_CLEARANCE, 0.3, back_rings, 1.3)
+    n_rings = len(radii) + back_rings - 1
+    eye_front = np.arange(1 + len(radii) * n_lon)  # the pole and the front rings
+    _, eye_theta = _front_z(prof, eye[eye_front, 0], eye[eye_front, 1])
+    faces, uv_faces, uvs, level = _shell_topology(n_rings, n_lon)
+    ring_r = np.r_[radii[:, 0], np.full(back_rings, np.inf)]
+    outer = ring_r[level - 1]
+    eye_mat = np.where(
+        outer <= PUPIL_RADIUS + 1e-9, PUPIL, np.where(outer <= IRIS_RADIUS + 1e-9, IRIS, SCLERA)
+    )
+    n_eye, n_uv = len(eye), len(uvs)
+    # UV islands: the left eye in the left half of its tile, the right eye mirrored in the right
+    island = np.array([0.46, 0.96])
+    uv_left = _tile_origin(EYE_TILE) + [0.02, 0.02] + uvs * island
+    uv_right = _tile_origin(EYE_TILE) + [0.98, 0.02] + uvs * island * [-1.0, 1.0]
+    # --- the mouth interior (symmetric about x = 0)
+    m_rings = 7 * resolution
+    m_back = 4 * resolution
+    m_radii = np.linspace(0.0, 1.0, m_rings + 1)[1:, None] * np.array([X_MOUTH + 0.8, 1.55])
+    mouth = _shell(
+        prof, [0.0, V_MOUTH - 0.3], m_radii, n_lon, MOUTH_CLEARANCE, 0.5, m_back, 2.6, soft=False
+    )
+    m_faces, m_uv_faces, m_uvs, _ = _shell_topology(m_rings + m_back - 1, n_lon)
+    m_uvs = _tile_origin(MOUTH_TILE) + 0.02 + m_uvs * 0.96
+    # the lower part follows the jaw; the weight ramps across the slit behind the lips
+    _, th = _front_z(prof, mouth[:, 0], mouth[:, 1])
+    lower = _smoothstep(V_MOUTH + 0.05, V_MOUTH - 0.35, mouth[:, 1])
+    jaw = _jaw_weight(RHO * th, th, mouth[:, 1], lower)
+    # smoothed over the cavity: the skin's weight has a kink at the mouth corners
+    jaw = _smooth(jaw, edges(_polygons(*m_faces)), 2 * resolution**2)
+    # --- everything together: left eye, right eye, mouth
+    vertices = np.concatenate([eye, eye * MIRROR, mouth])
+    blocks = faces + _mirror_faces(faces, n_eye) + tuple(b + 2 * n_eye for b in m_faces)
+    uv_blocks = uv_faces + _mirror_faces(uv_faces, n_uv) + tuple(b + 2 * n_uv for b in m_uv_faces)
+    # mirror map of a shell: ring vertex at angle psi <-> the one at pi - psi; poles stay
+    j = np.arange(n_lon)
+    m_ring_mirror = (n_lon // 2 - j) % n_lon
+    n_m = len(mouth)
+    k = np.arange(m_rings + m_back - 1)[:, None]
+    m_mirror = np.concatenate([[0], (1 + k * n_lon + m_ring_mirror).ravel(), [n_m - 1]])
+    eye_idx = np.arange(n_eye)
+    return {
+        "vertices": vertices,
+        "faces": _polygons(*blocks),
+        "uv_faces": _polygons(*uv_blocks),
+        "uvs": np.concatenate([uv_left, uv_right, m_uvs]),
+        "materials": np.concatenate([eye_mat, eye_mat, np.full(sum(map(len, m_faces)), MOUTH)]),
+        "mirror": np.concatenate([eye_idx + n_eye, eye_idx, 2 * n_eye + m_mirror]),
+        "eyes": {"L": eye_idx, "R": eye_idx + n_eye},
+        "mouth": 2 * n_eye + np.arange(n_m),
+        "jaw": np.concatenate([np.zeros(2 * n_eye), jaw]),
+        "mouth_theta": th,
+        "eye_front": eye_front,
+        "eye_theta": eye_theta,
+    }
+
+
+def _rigid_follow(anchor, anchor_deltas, points):
+    """Deltas of points that move rigidly (to first order) with a set of anchor points.
+
+    Per mode, the translation ``t`` and small rotation ``w`` (about the anchors' centroid ``c``)
+    that best explain the anchors' deltas, ``delta_i ~ t + w x (a_i - c)`` in the least-squares
+    sense, applied to the points.
+
+    Parameters
+    ----------
+    anchor : (N, 3) float
+    anchor_deltas : (I, N, 3) float
+    points : (M, 3) float
+
+    Returns
+    -------
+    (I, M, 3) float64
+    """
+    c = anchor.mean(axis=0)
+    r = anchor - c
+    zero = np.zeros(len(r))
+    # w x r = -[r]_x w, with [r]_x w = r x w
+    cross = np.stack(
+        [
+            np.stack([zero, -r[:, 2], r[:, 1]], -1),
+            np.stack([r[:, 2], zero, -r[:, 0]], -1),
+            np.stack([-r[:, 1], r[:, 0], zero], -1),
+        ],
+        axis=1,
+    )
+    design = np.concatenate([np.broadcast_to(np.eye(3), cross.shape), -cross], axis=2)
+    rhs = np.asarray(anchor_deltas, np.float64).reshape(len(anchor_deltas), -1).T
+    sol = np.linalg.lstsq(design.reshape(-1, 6), rhs, rcond=None)[0]  # (6, I)
+    t, w = sol[:3].T, sol[3:].T
+    return t[:, None, :] + np.cross(w[:, None, :], (points - c)[None])
+
+
 # ----------------------------------------------------------------------------- public
 def build_demo_model(resolution: int = 1, seed: int = 0) -> FaceModel:
     """Build the procedural demo face model.
@@ -776,7 +1200,7 @@ def build_demo_model(resolution: int = 1, seed: int = 0) -> FaceModel:
     Parameters
     ----------
     resolution : int
-        Grid density factor: 1 gives about 9k vertices, 2 about four times as many.
+        Grid density factor: 1 gives about 10k vertices, 2 about four times as many.
     seed : int
         0 gives the canonical mean face; any other seed moves the mean face by a random
         identity (coefficients ``N(0, 0.5^2)`` from ``numpy.random.default_rng(seed)``).
@@ -785,10 +1209,15 @@ def build_demo_model(resolution: int = 1, seed: int = 0) -> FaceModel:
     Returns
     -------
     FaceModel
-        ``name="demo"``; one skin material ``M_Skin``; UVs in tile 1001; 12 identity modes;
-        the expression shapes of :data:`SIDED_SHAPES` (``_L`` and ``_R``) and
-        :data:`CENTRAL_SHAPES`; iBUG-68 landmarks on the lids and lips; eyelid chains from
-        the inner to the outer corner.
+        ``name="demo"``; the skin (material ``M_Skin``, UV tile 1001) is the head grid and
+        comes first, vertex for vertex; after it two eyeballs (``M_EyeSclera``, ``M_EyeIris``,
+        ``M_EyePupil``, tile 1002; left then right) and the mouth interior
+        (``M_MouthInterior``, tile 1003), closed meshes in no region. 12 identity modes (the
+        eyeballs and the mouth interior follow their sockets rigidly); the expression shapes
+        of :data:`SIDED_SHAPES` (``_L`` and ``_R``) and :data:`CENTRAL_SHAPES` (the eyeballs
+        never move with an expression, the lower part of the mouth interior follows the jaw);
+        iBUG-68 landmarks on the lids and lips; eyelid chains from the inner to the outer
+        corner.
     """
     if int(resolution) != resolution or resolution < 1:
         raise ValueError(f"resolution must be a positive integer, got {resolution!r}")
@@ -797,20 +1226,48 @@ def build_demo_model(resolution: int = 1, seed: int = 0) -> FaceModel:
     prof = _Profiles()
     v_rest = _rest_v(lay)
     th = lay.theta0
-    template = _surface(prof, th, v_rest, th, v_rest)
-    template = _symmetrize(template, lay.mirror)
+    skin = _symmetrize(_surface(prof, th, v_rest, th, v_rest), lay.mirror)
+    regions = _regions(lay, v_rest)
+    parts = _sub_meshes(lay, prof, skin, resolution)
+    n_skin = lay.n_vertices
+    mirror = np.concatenate([lay.mirror, n_skin + parts["mirror"]])
+    template = _symmetrize(np.concatenate([skin, parts["vertices"]]), mirror)
 
     base = _surface(prof, th, lay.v0, th, lay.v0)
-    id_names, id_basis = _identity_modes(lay, base)
-    id_basis = _symmetrize(id_basis, lay.mirror)
+    # the mouth interior moves as the face in front of it; an eyeball moves rigidly, as the
+    # closed lids in front of it move on average
+    mouth = parts["vertices"][parts["mouth"]]
+    eye_l = parts["vertices"][parts["eyes"]["L"]]
+    front = eye_l[parts["eye_front"]]
+    th_p = np.concatenate([parts["mouth_theta"], parts["eye_theta"]])
+    p = np.concatenate([mouth, front])
+    id_names, id_skin, id_points = _identity_modes(
+        lay, base, points=(RHO * th_p, p[:, 1], th_p, p[:, 0])
+    )
+    id_skin = _symmetrize(id_skin, lay.mirror)
+    id_mouth, id_front = id_points[:, : len(mouth)], id_points[:, len(mouth) :]
+    follow_l = _rigid_follow(front, id_front, eye_l)
+    id_basis = np.concatenate([id_skin, follow_l, follow_l * MIRROR, id_mouth], axis=1)
+    id_basis = _symmetrize(id_basis, mirror)
 
-    ex = _Expr(lay, prof, v_rest, template)
+    ex = _Expr(lay, prof, v_rest, skin)
+    n_parts = len(parts["vertices"])
+
+    def padded(delta, parts_delta=None):
+        tail = np.zeros((n_parts, 3)) if parts_delta is None else parts_delta
+        return np.concatenate([delta, tail])
+
+    jaw = parts["jaw"]
+    moves = jaw > 0  # the mouth interior's lower part; the eyeballs stay exactly
+    part_shapes = {"jawOpen": np.zeros((n_parts, 3)), "jawForward": np.zeros((n_parts, 3))}
+    part_shapes["jawOpen"][moves] = _jaw_rotation(parts["vertices"][moves], JAW_ANGLE * jaw[moves])
+    part_shapes["jawForward"][moves] = 0.5 * jaw[moves, None] * np.array([0.0, 0.0, 1.0])
     shapes = {}
     for name in SIDED_SHAPES:
-        left = getattr(ex, name)()
-        shapes[f"{name}_L"], shapes[f"{name}_R"] = left, left[lay.mirror] * MIRROR
+        left_shape = padded(getattr(ex, name)())
+        shapes[f"{name}_L"], shapes[f"{name}_R"] = left_shape, left_shape[mirror] * MIRROR
     for name in CENTRAL_SHAPES:
-        shapes[name] = _symmetrize(getattr(ex, name)(), lay.mirror)
+        shapes[name] = _symmetrize(padded(getattr(ex, name)(), part_shapes.get(name)), mirror)
     expr_basis = np.stack([shapes[n] for n in EXPRESSION_NAMES])
 
     if seed:
@@ -818,21 +1275,30 @@ def build_demo_model(resolution: int = 1, seed: int = 0) -> FaceModel:
         template = template + np.tensordot(coeffs, id_basis, axes=1)
 
     faces = Polygons.from_array(lay.quads)
+    none = np.zeros(n_parts, dtype=bool)
     return FaceModel(
         name="demo",
         template=template,
-        faces=faces,
-        uvs=_uvs(lay, v_rest),
-        uv_faces=Polygons.from_array(lay.quads),
+        faces=_concat_polygons(faces, parts["faces"], n_skin),
+        uvs=np.concatenate([_uvs(lay, v_rest), parts["uvs"]]),
+        uv_faces=_concat_polygons(faces, parts["uv_faces"], n_skin),
         identity_basis=id_basis.astype(np.float32),
         identity_names=id_names,
         expression_basis=expr_basis.astype(np.float32),
         expression_names=list(EXPRESSION_NAMES),
-        landmarks=_landmarks(lay, v_rest, template),
+        landmarks=_landmarks(lay, v_rest, template[:n_skin]),
         eyelids={k: lay.eyelids[k] for k in EYELID_NAMES},
-        regions=_regions(lay, v_rest),
-        face_materials=np.zeros(len(lay.quads), dtype=np.int64),
-        materials=["M_Skin"],
-        skin_materials=["M_Skin"],
+        regions={k: np.concatenate([m, none]) for k, m in regions.items()},
+        face_materials=np.concatenate([np.full(len(lay.quads), SKIN), parts["materials"]]),
+        materials=list(MATERIALS),
+        skin_materials=[MATERIALS[SKIN]],
         meta={"units": "cm", "source": "procedural", "resolution": resolution, "seed": int(seed)},
+    )
+
+
+def _concat_polygons(first, second, offset):
+    """``first`` followed by ``second`` with its indices shifted by ``offset``."""
+    return Polygons(
+        np.concatenate([first.indices, second.indices + offset]),
+        np.concatenate([first.offsets, second.offsets[1:] + first.offsets[-1]]),
     )
