@@ -21,6 +21,7 @@ from stages.atlas import rasterize_vertex_values, skin_triangles
 from stages.errors import InputError
 from stages.imageio import read_image, write_image
 from stages.mesh import Mesh, write_mesh
+from stages.mesh.normals import vertex_normals
 from stages.register import (
     read_registration,
     register_scan,
@@ -28,9 +29,10 @@ from stages.register import (
     run_register,
     umeyama,
 )
+from stages.register.fit import measured_vertices, solve_bounded
 from stages.simulate.scan import subdivide
 from stages.tension import tension
-from stages.uvraster import pad_islands, rasterize, texel_centres
+from stages.uvraster import barycentric_lookup, pad_islands, rasterize, texel_centres
 
 QUIET = {"progress": lambda *_: None}
 
@@ -70,6 +72,7 @@ def make_scan(
     pose: dict | None = None,
     crop: bool = True,
     landmark_noise: float = 0.1,
+    relief: bool = True,
 ) -> dict:
     """Write ``scan.obj``, ``albedo.exr``, ``displacement.exr`` (and ``landmarks.json``).
 
@@ -77,6 +80,9 @@ def make_scan(
     ----------
     vertices : (V, 3) true model-topology vertices (model frame)
     pose : dict with ``scale``, ``R``, ``t``; random when None
+    relief : bool
+        Write :func:`displacement_fn` as the displacement map (else zeros). Mesh plus map is the
+        scanned surface, so without relief the scan's surface is its mesh.
 
     Returns
     -------
@@ -142,7 +148,7 @@ def make_scan(
     img_uv, cov, _ = rasterize(uvs, vt, cuv, size)
     flat = img_uv.reshape(-1, 2)
     albedo = albedo_fn(flat).reshape(size, size, 3)
-    disp = displacement_fn(flat).reshape(size, size, 1)
+    disp = displacement_fn(flat).reshape(size, size, 1) * float(relief)
     albedo = pad_islands(albedo * cov[..., None], cov, iterations=4)
     disp = pad_islands(disp * cov[..., None], cov, iterations=4)
     pose = pose or random_similarity(rng)
@@ -335,16 +341,47 @@ def test_ict_albedo_psnr(ict_model, ict_run):
 
 
 def test_demo_baked_displacement(demo_model, demo_run):
-    """The scan's displacement comes back, plus the distance of the noisy scan surface to the
-    smooth registered one (sensor noise 0.01 cm against a 0.02 cm displacement amplitude)."""
+    """Registered surface plus baked displacement is the scanned surface: the map's relief comes
+    back, plus the sensor noise of the scan mesh (0.01 cm against a 0.02 cm amplitude).
+
+    Registration follows the measured surface (mesh plus map), so the map's long waves end up in
+    the registered geometry and its fine relief in the baked map; their sum along the normal,
+    measured from the true mesh, is the scan's relief whatever the split.
+    """
     res = demo_run["result"]["neutral"]
     mask = hockey_texels(demo_model, 256)[1001] & res.textures[1001]["coverage"]
     u, v = texel_centres(256, 1001)
     truth = displacement_fn(np.stack([u[mask], v[mask]], 1))
     baked = res.textures[1001]["displacement"][..., 0][mask]
-    assert np.corrcoef(baked, truth)[0, 1] > 0.7
-    assert np.sqrt(np.mean((baked - truth) ** 2)) < 0.015
-    assert abs(np.mean(baked - truth)) < 0.003
+    # the true mesh in the registration's model frame (through the true and the found pose)
+    T = demo_run["transform"]["neutral"]
+    true_v = res.transform.inverse_apply(
+        T["scale"] * demo_run["truth"]["neutral"] @ np.asarray(T["R"]).T + T["t"]
+    )
+    vt, ut = skin_triangles(demo_model)
+    tri, bary = barycentric_lookup(demo_model.uvs, ut, 256, 1001)
+    t, b = vt[tri[mask]], bary[mask].astype(np.float64)
+    normal = np.einsum("mk,mkj->mj", b, vertex_normals(true_v, vt)[t])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    height = np.einsum("mj,mj->m", np.einsum("mk,mkj->mj", b, res.vertices[t] - true_v[t]), normal)
+    relief = baked + height
+    assert np.corrcoef(relief, truth)[0, 1] > 0.7
+    assert np.sqrt(np.mean((relief - truth) ** 2)) < 0.015
+    assert abs(np.mean(relief - truth)) < 0.003
+
+
+@pytest.mark.parametrize("scan", ["smile", "brows"])
+def test_demo_expression_coefficients(demo_model, demo_run, scan):
+    """Expression weights come back within their bounds [0, 1], with no spurious ones: the
+    polish (nearly every pair kept, no landmark noise, no prior pulling along the directions
+    the surface does not see) leaves an RMS error of about 0.03 to 0.04 here, with 1 mm
+    landmark noise (the first phase alone, trimmed and with landmarks: 0.07 to 0.11)."""
+    weights = _weights(demo_model, DEMO_EXPRESSIONS[scan])
+    truth = np.array([weights.get(n, 0.0) for n in demo_model.expression_names])
+    got = demo_run["result"][scan].expression
+    assert got.min() >= 0.0 and got.max() <= 1.0
+    rms = float(np.sqrt(np.mean((got - truth) ** 2)))
+    assert rms < 0.06, f"{scan}: coefficient RMS error {rms:.3f}"
 
 
 @pytest.mark.parametrize("scan", ["smile", "brows"])
@@ -420,6 +457,7 @@ def test_model_topology_scan_registers_to_itself(demo_model, tmp_path):
         crop=False,
         size=64,
         landmark_noise=0.0,  # exact landmarks: they also pin the sliding along the surface
+        relief=False,  # the scanned surface is the model mesh itself
     )
     res = register_scan(demo_model, tmp_path, texture_size=0, **QUIET)
     med, p95 = face_errors(demo_model, res.vertices, v)
@@ -438,6 +476,66 @@ def test_umeyama_exact():
     T = umeyama(x, y)
     assert abs(T.scale - 3.5) < 1e-9 and rotation_angle_deg(T.R, R) < 1e-6
     np.testing.assert_allclose(T.apply(x), y, atol=1e-9)
+
+
+def test_measured_vertices():
+    """Vertices move along their normals by scale x the map sampled at their UVs; a vertex on a
+    seam takes the mean of its corners; ignored texels take the heights around them."""
+    n = 9
+    g = np.linspace(0.1, 0.9, n)
+    u, v = np.meshgrid(g, g)
+    verts = np.stack([u.ravel(), v.ravel(), np.zeros(n * n)], 1)
+    k = np.arange(n * n).reshape(n, n)
+    a, b, c, d = k[:-1, :-1].ravel(), k[:-1, 1:].ravel(), k[1:, :-1].ravel(), k[1:, 1:].ravel()
+    tris = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    normals = np.tile([0.0, 0.0, 1.0], (n * n, 1))
+    uvs = verts[:, :2].copy()
+    size = 64
+    x = (np.arange(size) + 0.5) / size
+    image = np.tile(0.01 * x, (size, 1)).astype(np.float32)  # height 0.01 u
+    out = measured_vertices(verts, tris, normals, uvs, tris, image, 2.0)
+    np.testing.assert_allclose(out[:, :2], verts[:, :2])
+    np.testing.assert_allclose(out[:, 2], 2.0 * 0.01 * verts[:, 0], atol=1e-6)
+    # a seam: the first triangle's corners use UVs shifted by +0.05 in u
+    uvs2 = np.concatenate([uvs, uvs[tris[0]] + [0.05, 0.0]])
+    uv_tris = tris.copy()
+    uv_tris[0] = len(uvs) + np.arange(3)
+    out2 = measured_vertices(verts, tris, normals, uvs2, uv_tris, image, 1.0)
+    corner = tris[0, 0]
+    uses = np.count_nonzero(tris == corner)
+    expect = 0.01 * (verts[corner, 0] + 0.05 / uses)
+    assert abs(out2[corner, 2] - expect) < 1e-6
+    # a speckle marked in the edit layer does not leak into the blurred heights
+    spiky = image.copy()
+    spiky[30:34, 30:34] = 1.0
+    ignore = np.zeros_like(image)
+    ignore[30:34, 30:34] = 1.0
+    for sigma in (0.0, 2.0):
+        out3 = measured_vertices(
+            verts, tris, normals, uvs, tris, spiky, 1.0, sigma=sigma, ignore=ignore
+        )
+        np.testing.assert_allclose(out3[:, 2], 0.01 * verts[:, 0], atol=2e-4)
+
+
+def test_bounded_solve_kkt():
+    """The bounded step minimises x^T N x - 2 g^T x over the box (KKT conditions hold)."""
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(60, 8))
+    N = A.T @ A
+    g = A.T @ rng.normal(size=60) * 3.0
+    lo, hi = np.full(8, 0.0), np.full(8, 1.0)
+    lo[-2:], hi[-2:] = -np.inf, np.inf  # free parameters (the pose) beside bounded ones
+    x = solve_bounded(N, g, lo, hi)
+    assert np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9)
+    grad = N @ x - g
+    at_lo = np.isclose(x, lo)
+    at_hi = np.isclose(x, hi)
+    free = ~at_lo & ~at_hi
+    assert at_lo.any() or at_hi.any()  # the problem is one where a bound is active
+    np.testing.assert_allclose(grad[free], 0.0, atol=1e-7 * np.abs(g).max())
+    assert np.all(grad[at_lo] >= -1e-7 * np.abs(g).max())
+    assert np.all(grad[at_hi] <= 1e-7 * np.abs(g).max())
+    np.testing.assert_allclose(solve_bounded(N, g), np.linalg.solve(N, g))
 
 
 # ---------------------------------------------------------------------------- bad input
@@ -568,6 +666,12 @@ def test_simulated_identity(demo_model, tmp_path):
     expr = register_scan(demo_model, ident / "smile", neutral_npz=npz, texture_size=0, **QUIET)
     truth_n = sim.load_truth(ident, "neutral")
     truth_e = sim.load_truth(ident, "smile")
+    # the scan mesh carries smooth sensor noise that its displacement map undoes: fitted to the
+    # measured surface and polished, the weights come back to about 0.02 RMS (about 0.1 with
+    # the first phase alone on the mesh)
+    weights = np.array([truth_e["weights"].get(n, 0.0) for n in demo_model.expression_names])
+    rms = float(np.sqrt(np.mean((expr.expression - weights) ** 2)))
+    assert rms < 0.07, rms
     for name, r, t in (("neutral", res, truth_n), ("smile", expr, truth_e)):
         med, p95 = face_errors(demo_model, r.vertices, t["vertices"])
         assert med < 0.5 and p95 < 1.5, (name, med, p95)

@@ -61,6 +61,7 @@ def bake_tile(
     displacement: np.ndarray,
     max_distance: float,
     *,
+    edit: np.ndarray | None = None,
     pad: int = 8,
     chunk: int = 262144,
 ) -> dict:
@@ -78,6 +79,8 @@ def bake_tile(
     albedo : (H, W, 3), displacement : (H', W')
     max_distance : float
         Texels whose closest scan point is farther (same units as ``vertices``) are uncovered.
+    edit : (H'', W'') float, optional
+        The scan's edit layer (artist's repair marks), baked at the same correspondences.
     pad : int
         Island padding iterations (across UV seams).
     chunk : int
@@ -87,7 +90,8 @@ def bake_tile(
     -------
     dict with ``albedo`` (S, S, 3), ``displacement`` (S, S, 1) float32, ``coverage`` (S, S)
     bool, ``inside`` (S, S) bool (texels on the model's islands), ``distance`` (S, S) float32
-    signed distance along the normal (NaN outside).
+    signed distance along the normal (NaN outside), ``edit`` (S, S) float32 in [0, 1] (zeros
+    without an edit layer).
     """
     tri_index, bary = barycentric_lookup(model_uvs, uv_tris, size, tile)
     flat_tri = tri_index.reshape(-1)
@@ -98,6 +102,7 @@ def bake_tile(
     disp = np.zeros(S2, dtype=np.float32)
     cov = np.zeros(S2, dtype=bool)
     dist = np.full(S2, np.nan, dtype=np.float32)
+    marks = np.zeros(S2, dtype=np.float32)
     for s in range(0, len(inside_idx), chunk):  # chunks of texels bound memory
         ids = inside_idx[s : s + chunk]
         t = vertex_tris[flat_tri[ids]]
@@ -115,6 +120,8 @@ def bake_tile(
         uv = np.einsum("mk,mkj->mj", q["bary"], scan_uvs[scan_uv_tris[q["tri"]]])
         alb[ids] = sample_bilinear(albedo, uv)
         disp[ids] = sample_bilinear(displacement, uv) + signed.astype(np.float32)
+        if edit is not None:
+            marks[ids] = sample_bilinear(edit, uv)
         cov[ids] = ok
         dist[ids] = signed
     inside = (flat_tri >= 0).reshape(size, size)
@@ -123,6 +130,8 @@ def bake_tile(
     disp = disp.reshape(size, size, 1)
     alb[~coverage] = 0.0
     disp[~coverage] = 0.0
+    marks = marks.reshape(size, size)
+    marks[~coverage] = 0.0
     if pad:
         alb = pad_islands(alb, coverage, iterations=pad)
         disp = pad_islands(disp, coverage, iterations=pad)
@@ -132,4 +141,5 @@ def bake_tile(
         "coverage": coverage,
         "inside": inside,
         "distance": dist.reshape(size, size),
+        "edit": marks,
     }

@@ -12,11 +12,22 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.optimize import lsq_linear
 
+from .bake import sample_bilinear
 from .geometry import SurfaceQuery, uniform_laplacian, vertex_normals
 from .rigid import Similarity
 
-__all__ = ["Correspondences", "LinearModel", "correspondences", "fit_model", "refine"]
+__all__ = [
+    "Correspondences",
+    "LinearModel",
+    "correspondences",
+    "fit_model",
+    "measured_vertices",
+    "refine",
+    "solve_bounded",
+    "solve_step",
+]
 
 
 @dataclass
@@ -29,11 +40,15 @@ class LinearModel:
     basis : (K, V, 3) float64
     reg : (K,) float64
         Tikhonov weight per coefficient, per correspondence (scaled by their number).
+    lower, upper : (K,) float64 or None
+        Box bounds of the coefficients (``-inf`` / ``inf`` where free); None: unbounded.
     """
 
     base: np.ndarray
     basis: np.ndarray
     reg: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
 
     def vertices(self, c: np.ndarray) -> np.ndarray:
         if len(c) == 0:
@@ -100,6 +115,75 @@ def correspondences(
     return c
 
 
+def measured_vertices(
+    vertices: np.ndarray,
+    tris: np.ndarray,
+    normals: np.ndarray,
+    uvs: np.ndarray,
+    uv_tris: np.ndarray,
+    displacement: np.ndarray,
+    scale: float,
+    *,
+    sigma: float = 0.0,
+    ignore: np.ndarray | None = None,
+    fill_sigma: float = 3.0,
+) -> np.ndarray:
+    """Scan vertices moved along their normals by the scan's own displacement map.
+
+    A scanner extracts its displacement map relative to its mesh, so mesh plus map is the
+    measured surface: the map holds the relief finer than the mesh and undoes the mesh's own
+    reconstruction error (smooth sensor noise). Sampled at the vertices, the map gives the
+    measured surface at the mesh's resolution, which a model fit can follow without fitting
+    the noise.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float, scan frame
+    tris : (K, 3) int
+    normals : (N, 3) float
+        Unit vertex normals, oriented outwards (the map's + direction).
+    uvs : (T, 2) float, uv_tris : (K, 3) int
+        The scan's atlas, row-aligned with ``tris``.
+    displacement : (H, W) float
+        The scan's displacement map, model units along the normal.
+    scale : float
+        Scan units per model unit (the model -> scan similarity's scale).
+    sigma : float
+        Gaussian blur of the map before sampling (texels; 0: none).
+    ignore : (H', W') float in [0, 1], optional
+        Texels whose heights are not the skin's (an artist's edit layer: hair, speckle),
+        resized to the map: they take the weighted mean of the texels around them.
+    fill_sigma : float
+        Gaussian radius (texels) of that mean.
+
+    Returns
+    -------
+    (N, 3) float64, scan frame. A vertex on several atlas islands (a seam) takes the mean of
+    its corners' samples.
+    """
+    import cv2
+
+    img = np.asarray(displacement, dtype=np.float32)
+    if ignore is not None:  # ignored texels take the weighted mean of their surroundings
+        ign = np.asarray(ignore, np.float32)
+        if ign.shape != img.shape[:2]:
+            ign = cv2.resize(ign, img.shape[1::-1], interpolation=cv2.INTER_LINEAR)
+        w = np.clip(1.0 - ign, 0.0, 1.0)
+        num = cv2.GaussianBlur(img * w, (0, 0), float(fill_sigma))
+        den = cv2.GaussianBlur(w, (0, 0), float(fill_sigma))
+        fill = np.where(den > 1e-3, num / np.maximum(den, 1e-3), img)
+        img = w * img + (1.0 - w) * fill
+    if sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), float(sigma))
+    corner = sample_bilinear(img, uvs[uv_tris].reshape(-1, 2)).astype(np.float64)
+    flat = np.asarray(tris).reshape(-1)
+    n = len(vertices)
+    total = np.bincount(flat, corner, minlength=n)
+    count = np.bincount(flat, minlength=n)
+    height = np.divide(total, count, out=np.zeros(n), where=count > 0)
+    return np.asarray(vertices, np.float64) + (scale * height)[:, None] * normals
+
+
 def _rotation(omega: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation matrix of the rotation vector ``omega`` (3,)."""
     theta = float(np.linalg.norm(omega))
@@ -108,6 +192,38 @@ def _rotation(omega: np.ndarray) -> np.ndarray:
     k = omega / theta
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * K @ K
+
+
+def solve_bounded(N: np.ndarray, g: np.ndarray, lower=None, upper=None) -> np.ndarray:
+    """Minimiser of ``x^T N x - 2 g^T x`` (N symmetric positive semi-definite), within bounds.
+
+    Unbounded: the normal equations. Bounded: the equivalent least-squares problem
+    ``|W x - W^-T g|^2`` with ``N = W^T W`` (from an eigendecomposition, eigenvalues clipped at
+    a tiny positive floor) solved by bounded-variable least squares.
+
+    Parameters
+    ----------
+    N : (P, P) float64
+    g : (P,) float64
+    lower, upper : (P,) float64 or None
+        Bounds (``-inf`` / ``inf`` where free).
+
+    Returns
+    -------
+    (P,) float64
+    """
+    x = np.linalg.solve(N, g)
+    if lower is None and upper is None:
+        return x
+    lo = np.full(len(g), -np.inf) if lower is None else lower
+    hi = np.full(len(g), np.inf) if upper is None else upper
+    if np.all((x >= lo) & (x <= hi)):  # no bound is active
+        return x
+    lam, Q = np.linalg.eigh(N)
+    lam = np.maximum(lam, 1e-12 * max(float(lam.max()), 1e-300))
+    W = np.sqrt(lam)[:, None] * Q.T
+    rhs = (Q.T @ g) / np.sqrt(lam)
+    return lsq_linear(W, rhs, bounds=(lo, hi), method="bvls").x
 
 
 def solve_step(
@@ -121,7 +237,8 @@ def solve_step(
     """One linearised least-squares step for coefficients and a model-frame similarity.
 
     Minimises ``sum (n . (S(x(c)) - q))^2 + w_pt |S(x(c)) - q|^2 + n_pairs * sum reg_k c_k^2``
-    with ``S(x) = x + delta (x - mu) + omega x (x - mu) + tau`` linearised at ``current``.
+    with ``S(x) = x + delta (x - mu) + omega x (x - mu) + tau`` linearised at ``current``,
+    the coefficients within the model's bounds (when it has them).
 
     Parameters
     ----------
@@ -183,11 +300,16 @@ def solve_step(
     N = A.T @ A
     g = A.T @ b
     reg = np.zeros(cols)
-    reg[:K] = model.reg * len(idx)
+    reg[:K] = np.maximum(model.reg, 1e-9) * len(idx)  # the floor keeps N regular
     reg[K:] = 1e-9 * len(idx)
     if not with_scale:
         reg[K] = 1.0
-    x = np.linalg.solve(N + np.diag(reg), g)
+    lower = upper = None
+    if model.lower is not None or model.upper is not None:
+        free = np.full(cols - K, np.inf)
+        lower = np.concatenate([np.full(K, -np.inf) if model.lower is None else model.lower, -free])
+        upper = np.concatenate([np.full(K, np.inf) if model.upper is None else model.upper, free])
+    x = solve_bounded(N + np.diag(reg), g, lower, upper)
     c = x[:K]
     delta = float(x[K]) if with_scale else 0.0
     R = _rotation(x[K + 1 : K + 4])
@@ -225,7 +347,8 @@ def fit_model(
 
     The rejection distance shrinks geometrically from ``max_distance`` to ``min_distance``
     over the first half of the iterations (model units); after that the loop stops early once
-    the RMS motion of the fitted surface in one step falls below ``tol`` (model units).
+    the RMS motion of the fitted surface in one step falls below ``tol`` (model units). The
+    coefficients stay within the bounds of ``model`` (when it has them).
 
     Returns
     -------

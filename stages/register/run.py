@@ -16,7 +16,7 @@ from stages.imageio import write_image
 from stages.io import atomic_path, write_text
 
 from .bake import bake_tile
-from .fit import LinearModel, correspondences, fit_model, refine
+from .fit import LinearModel, correspondences, fit_model, measured_vertices, refine
 from .geometry import SurfaceQuery, vertex_normals
 from .rigid import Similarity, coarse_alignment, umeyama
 from .scan import Scan, load_scan
@@ -37,22 +37,48 @@ DEFAULT_PARAMS: dict = {
     "rigid_iterations": 15,
     "rigid_max_distance": 0.12,  # pair rejection distance, first rigid iteration
     "rigid_keep": 0.8,  # fraction of closest pairs kept (trimmed ICP)
+    # fit and refine against the scan mesh displaced by its own displacement map (the measured
+    # surface: the map undoes the mesh's reconstruction noise); the map blurred by this many
+    # texels first (blurring only lost accuracy in the simulated library: 1.5 and 3 texels)
+    "measured_surface": True,
+    "measured_blur": 0.0,
+    # model fit, first phase: from the rigid pose into the basin of the solution, with landmarks
+    # and a shrinking rejection distance
     "fit_iterations": 40,
     "fit_tolerance": 2e-5,  # stop once the fitted surface moves less (RMS) in one step
     "fit_max_distance": 0.04,
     "fit_keep": 0.9,
     "min_distance": 0.012,  # rejection distance of the last fit iteration and of refinement
-    "point_weight": 0.01,
-    "landmark_weight": 0.02,  # total weight of landmarks.json pairs relative to surface pairs  # point-to-point weight beside point-to-plane
+    "point_weight": 0.01,  # point-to-point weight beside point-to-plane
+    "landmark_weight": 0.02,  # total weight of landmarks.json pairs relative to surface pairs
     "reg_identity": 1e-5,  # Tikhonov weight per pair on identity coefficients
     "reg_expression": 1e-5,  # ... on expression coefficients of expression scans
     "reg_expression_neutral": 3e-3,  # ... on expression coefficients of neutral scans
+    # bounds of the expression coefficients in the polish (ARKit-style weights are in [0, 1]);
+    # None: free
+    "expression_bounds": [0.0, 1.0],
+    # model fit, second phase (polish) from the first one's result, on pairs within
+    # min_distance: near the solution, trimming by a quantile cuts the pairs that carry the
+    # expression, and the noisy landmarks and the prior on expression coefficients pull them
+    # away along directions that point-to-plane pairs barely see (surface sliding), so the
+    # polish keeps nearly every pair and, for expression scans, drops both
+    "polish_iterations": 30,  # at most; at least half of them
+    "polish_tolerance": 2e-6,  # stop once the fitted surface moves less (RMS) in one step
+    "polish_keep": 0.95,  # trims the deepest furrows (the model cannot follow them) as outliers
+    "polish_landmark_weight": 0.0,  # ... of expression scans (whose identity is held)
+    "polish_landmark_weight_neutral": 0.02,  # ... of neutral scans: pins the identity's sliding
+    "polish_reg_expression": 0.0,  # Tikhonov weight on expression coefficients of expression scans
     "refine_iterations": 3,
     "smoothness": 10.0,  # bi-Laplacian weight of the offsets
     "damping": 1e-4,
     "carry_neutral_offsets": True,  # start expression fits from the neutral's offsets
     "covered_distance": 0.012,  # vertex coverage / residual rejection distance
     "bake_distance": 0.002,  # texel coverage distance
+    # the surface an expression scan's displacement is measured from: "fit" (the model fit,
+    # which starts from the neutral's refined offsets, so the neutral's detail cancels and
+    # every wrinkle stays in the map) or "refined" (the refinement also follows the furrows
+    # and takes part of them out of the map)
+    "expression_bake_surface": "fit",
     "pad": 8,  # island padding iterations of the baked textures
 }
 
@@ -67,6 +93,23 @@ def check_params(params: dict | None) -> dict:
         )
     out = dict(DEFAULT_PARAMS)
     out.update(params)
+    bounds = out["expression_bounds"]
+    if bounds is not None:
+        try:
+            lo, hi = (float(b) for b in bounds)
+            ok = np.isfinite(lo) and np.isfinite(hi) and lo <= hi
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(
+                "registration parameter expression_bounds must be [low, high] (finite, low <= "
+                f"high) or null, got {bounds!r}"
+            )
+    if out["expression_bake_surface"] not in ("fit", "refined"):
+        raise InputError(
+            "registration parameter expression_bake_surface must be 'fit' or 'refined', "
+            f"got {out['expression_bake_surface']!r}"
+        )
     return out
 
 
@@ -199,6 +242,7 @@ def register_scan(
     n_id = len(model.identity_names)
     n_ex = len(model.expression_names)
     is_neutral = identity_coeffs is None and neutral_npz is None
+    lo_ex, hi_ex = (-np.inf, np.inf) if p["expression_bounds"] is None else p["expression_bounds"]
     if is_neutral:
         base = model.template.copy()
         basis = np.concatenate(
@@ -207,6 +251,9 @@ def register_scan(
         reg = np.concatenate(
             [np.full(n_id, p["reg_identity"]), np.full(n_ex, p["reg_expression_neutral"])]
         )
+        polish_reg = reg
+        lower = np.concatenate([np.full(n_id, -np.inf), np.full(n_ex, float(lo_ex))])
+        upper = np.concatenate([np.full(n_id, np.inf), np.full(n_ex, float(hi_ex))])
         fixed_identity = None
     else:
         fixed_identity, offsets = _neutral_prior(model, identity_coeffs, neutral_npz)
@@ -215,7 +262,14 @@ def register_scan(
             base = base + offsets
         basis = model.expression_basis.astype(np.float64)
         reg = np.full(n_ex, p["reg_expression"])
+        polish_reg = np.full(n_ex, p["polish_reg_expression"])
+        lower, upper = np.full(n_ex, float(lo_ex)), np.full(n_ex, float(hi_ex))
+    if p["expression_bounds"] is None:
+        lower = upper = None
+    # the first phase is free: a coefficient held at a bound far from the solution lets others
+    # compensate for it and ends in a local minimum that the polish cannot leave
     lin = LinearModel(base, basis, reg)
+    polish_lin = LinearModel(base, basis, polish_reg, lower, upper)
     rigid_lin = LinearModel(base, np.zeros((0, model.n_vertices, 3)), np.zeros(0))
 
     skin_tris, skin_uv_tris = skin_triangles(model)
@@ -270,6 +324,25 @@ def register_scan(
 
     # ------------------------------------------------------------------ model fit
     t0 = time.perf_counter()
+    if p["measured_surface"]:
+        # the map is in model units: the rigid scale converts it (its error is a tiny fraction
+        # of a height that is itself a fraction of a millimetre)
+        measured = measured_vertices(
+            scan.vertices,
+            scan.tris,
+            surface.vnormals,
+            scan.uvs,
+            scan.uv_tris,
+            scan.displacement,
+            pose.scale,
+            sigma=p["measured_blur"],
+            ignore=scan.edit,
+        )
+        surface = SurfaceQuery(measured, scan.tris)
+        if flipped:
+            surface.vnormals = -surface.vnormals
+            surface.fnormals = -surface.fnormals
+    landmarks = None if scan.landmarks is None else (model.landmarks, scan.landmarks)
     coeffs, pose, finfo = fit_model(
         lin,
         skin_tris,
@@ -283,9 +356,29 @@ def register_scan(
         keep=p["fit_keep"],
         point_weight=p["point_weight"],
         tol=p["fit_tolerance"] * diag,
-        landmarks=None if scan.landmarks is None else (model.landmarks, scan.landmarks),
+        landmarks=landmarks,
         landmark_weight=p["landmark_weight"],
     )
+    if int(p["polish_iterations"]) > 0:
+        coeffs, pose, pinfo = fit_model(
+            polish_lin,
+            skin_tris,
+            fit_idx,
+            surface,
+            pose,
+            coeffs,
+            iterations=int(p["polish_iterations"]),
+            max_distance=p["min_distance"] * diag,
+            min_distance=p["min_distance"] * diag,
+            keep=p["polish_keep"],
+            point_weight=p["point_weight"],
+            tol=p["polish_tolerance"] * diag,
+            landmarks=landmarks,
+            landmark_weight=p[
+                "polish_landmark_weight_neutral" if is_neutral else "polish_landmark_weight"
+            ],
+        )
+        finfo = {**pinfo, "iterations": finfo["iterations"] + pinfo["iterations"]}
     fit_vertices = lin.vertices(coeffs)
     times["fit"] = time.perf_counter() - t0
     if is_neutral:
@@ -333,14 +426,18 @@ def register_scan(
     t0 = time.perf_counter()
     textures = {}
     if texture_size:
+        bake_vertices, bake_normals = vertices, normals
+        if not is_neutral and p["expression_bake_surface"] == "fit":
+            bake_vertices = fit_vertices
+            bake_normals = vertex_normals(fit_vertices, skin_tris)
         surface_model = SurfaceQuery(pose.inverse_apply(scan.vertices), scan.tris)
         if flipped:
             surface_model.vnormals = -surface_model.vnormals
             surface_model.fnormals = -surface_model.fnormals
         for tile in model.skin_tiles:  # a handful of UDIM tiles
             textures[tile] = bake_tile(
-                vertices,
-                normals,
+                bake_vertices,
+                bake_normals,
                 skin_tris,
                 model.uvs,
                 skin_uv_tris,
@@ -352,6 +449,7 @@ def register_scan(
                 scan.albedo,
                 scan.displacement,
                 p["bake_distance"] * diag,
+                edit=scan.edit,
                 pad=int(p["pad"]),
             )
             cov = textures[tile]["coverage"]
@@ -510,6 +608,7 @@ def write_outputs(
                 os.path.join(d, f"displacement.{tile}.exr"), tex["displacement"], dtype="float"
             )
             write_image(os.path.join(d, f"coverage.{tile}.png"), tex["coverage"].astype(np.float32))
+            write_image(os.path.join(d, f"edit.{tile}.png"), tex["edit"])
     if out_report_json is not None:
         write_text(out_report_json, json.dumps(result.report, indent=2) + "\n")
     if out_preview_png is not None:
@@ -534,8 +633,9 @@ def run_register(
     Outputs: ``out_npz`` (``vertices``, ``fit_vertices``, ``identity``, ``expression``,
     ``identity_names``, ``expression_names``, ``scale``, ``R``, ``t``, ``transform`` (3, 4)
     ``[sR | t]``, ``residuals``, ``covered``, ``model_name``); in ``out_textures_dir``
-    ``albedo.<tile>.exr``, ``displacement.<tile>.exr`` and ``coverage.<tile>.png`` per skin
-    tile; the report JSON and the preview PNG.
+    ``albedo.<tile>.exr``, ``displacement.<tile>.exr``, ``coverage.<tile>.png`` and
+    ``edit.<tile>.png`` (the baked edit layer, black without one) per skin tile; the report JSON
+    and the preview PNG.
     """
     model = load(model_path)
     result = register_scan(

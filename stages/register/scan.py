@@ -2,7 +2,9 @@
 
 Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB, linear),
 ``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
-``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame.
+``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame,
+and an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
+repair, any nonzero first channel; usually only beside the neutral scan).
 Every problem is one :class:`stages.errors.InputError` naming the file.
 """
 
@@ -44,8 +46,10 @@ class Scan:
     displacement : (H', W') float32
     landmarks : (68, 3) float64 or None
         Scan frame.
+    edit : (H'', W'') float32 or None
+        The artist's edit layer in [0, 1] (1 = repair this texel).
     paths : dict of str -> str
-        ``mesh``, ``albedo``, ``displacement`` and ``landmarks`` (when present).
+        ``mesh``, ``albedo``, ``displacement``, ``landmarks`` and ``edit`` (when present).
     """
 
     vertices: np.ndarray
@@ -55,6 +59,7 @@ class Scan:
     albedo: np.ndarray
     displacement: np.ndarray
     landmarks: np.ndarray | None = None
+    edit: np.ndarray | None = None
     paths: dict = field(default_factory=dict)
 
 
@@ -180,6 +185,18 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     if os.path.exists(lm_path):
         landmarks = read_landmarks(lm_path)
         paths["landmarks"] = lm_path
+    edit = None
+    edit_path = next(
+        (os.path.join(scan_dir, "edit_mask" + e) for e in TEXTURE_EXTENSIONS
+         if os.path.exists(os.path.join(scan_dir, "edit_mask" + e))),
+        None,
+    )  # fmt: skip
+    if edit_path is not None:
+        edit = _read_texture(edit_path, "edit mask", (1, 2, 3, 4))[..., 0]
+        if not np.isfinite(edit).all():
+            raise InputError("edit mask holds NaN or infinite values", edit_path)
+        edit = np.ascontiguousarray(np.clip(edit, 0.0, 1.0), dtype=np.float32)
+        paths["edit"] = edit_path
     return Scan(
         vertices=np.asarray(v, dtype=np.float64),
         tris=tris,
@@ -188,5 +205,6 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
         albedo=np.ascontiguousarray(albedo),
         displacement=np.ascontiguousarray(disp),
         landmarks=landmarks,
+        edit=edit,
         paths=paths,
     )
