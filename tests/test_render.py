@@ -14,6 +14,7 @@ from stages.errors import InputError
 from stages.facemodel.model import resample_polyline
 from stages.imageio import read_image, write_image
 from stages.render.sampling import image_geometry, vertex_normals
+from stages.render.shard import segmentation
 
 ONLY_BLINKS = {"blink_share": 1.0, "wink_share": 0.0, "squint_share": 0.0, "neutral_share": 0.0}
 TINY = {
@@ -310,7 +311,9 @@ def test_ict_geometry_blink_and_eyes(ict_shard):
             )
             (x0, y0), (x1, y1) = np.floor(pts.min(0)).astype(int), np.ceil(pts.max(0)).astype(int)
             box = im["seg"][max(y0, 0) : y1 + 1, max(x0, 0) : x1 + 1]
-            assert np.mean(box == 3) < 0.05, np.mean(box == 3)
+            # ICT's closed lids keep a seam; through its clear tear film a pixel or two of
+            # eyeball may show at this size
+            assert np.mean(box == 3) < 0.1, np.mean(box == 3)
         assert {1, 7} <= set(np.unique(im["seg"]))
 
 
@@ -451,3 +454,333 @@ def test_render_speed_settings_reach_blender():
         assert bpy.context.scene.cycles.denoising_quality == "FAST"
     finally:
         scene.close()
+
+
+# ------------------------------------------------------------------------ wrinkle blend
+#: Synthetic wrinkle maps of known strength: furrows 0.05 cm deep, 5 mm apart, 20% darker.
+STRIPE_DEPTH, STRIPE_PERIOD, STRIPE_DARKEN = 0.05, 0.5, 0.2
+FOREHEAD_UP = {
+    "browInnerUp_L": 1.0,
+    "browInnerUp_R": 1.0,
+    "browOuterUp_L": 1.0,
+    "browOuterUp_R": 1.0,
+}
+
+
+def cm_per_uv(model) -> float:
+    """Median ratio of 3D edge length (cm) to UV edge length over the skin's polygon edges."""
+    f, uf = model.faces, model.uv_faces
+    start = np.repeat(np.cumsum(np.r_[0, f.sizes[:-1]]), f.sizes)
+    nxt = np.arange(len(f.indices)) + 1
+    nxt = np.where(nxt - start < np.repeat(f.sizes, f.sizes), nxt, start)
+    v = model.vertices()
+    l3 = np.linalg.norm(v[f.indices[nxt]] - v[f.indices], axis=1)
+    luv = np.linalg.norm(model.uvs[uf.indices[nxt]] - model.uvs[uf.indices], axis=1)
+    corner_material = np.asarray(model.materials)[np.repeat(model.face_materials, f.sizes)]
+    ok = np.isin(corner_material, model.skin_materials) & (luv > 1e-9)
+    return float(np.median(l3[ok] / luv[ok]))
+
+
+def stripe_textures(folder, model, size=256, which="compressed"):
+    """Neutral skin; the ``which`` (compressed or expanded) maps = neutral with furrows
+    (``STRIPE_*``) along UV rows, the other maps = neutral. Returns ``kind -> {tile: path}``."""
+    os.makedirs(folder, exist_ok=True)
+    v = (np.arange(size) + 0.5) / size
+    stripe = 0.5 + 0.5 * np.cos(2 * np.pi * v * cm_per_uv(model) / STRIPE_PERIOD)
+    stripe = stripe.astype(np.float32)[:, None, None]
+    rng = np.random.default_rng(0)
+    out = {}
+    for t in model.skin_tiles:
+        albedo = np.array([0.45, 0.3, 0.24], np.float32) * (
+            1 + 0.02 * rng.standard_normal((size, size, 1)).astype(np.float32)
+        )
+        disp = np.zeros((size, size, 1), np.float32)
+        other = "expanded" if which == "compressed" else "compressed"
+        maps = {
+            "neutral_albedo": albedo,
+            "neutral_displacement": disp,
+            f"{which}_albedo": albedo * (1 - STRIPE_DARKEN * stripe),
+            f"{which}_displacement": disp - STRIPE_DEPTH * stripe,
+            f"{other}_albedo": albedo,
+            f"{other}_displacement": disp,
+        }
+        for kind, a in maps.items():
+            path = os.path.join(folder, f"{kind}.{t}.exr")
+            write_image(path, a, dtype="float")
+            out.setdefault(kind, {})[t] = path
+    return out
+
+
+def frontal_renders(model, textures, expressions, variants, size, samples=8):
+    """Renders of posed expressions framed on the eyes and forehead (the showcase's path)."""
+    from stages.render.shard import check_textures
+    from stages.render.showcase import expression_weights, frontal_view, render_expressions
+
+    textures = check_textures({"face": textures}, model.skin_tiles)["face"]
+    cfg = R.resolve_config({"resolution": size, "samples": samples, "tension": {"strength": 8.0}})
+    view = frontal_view(model, model.vertices(), size, 60.0, cfg["camera"]["sensor_width"])
+    cfg["resolution"] = view["resolution"]
+    weights = expression_weights(model, expressions)
+    out = render_expressions(
+        model, textures, weights, cfg, view, variants=variants, seed=5, progress=lambda s: None
+    )
+    return out, view
+
+
+@pytest.fixture(scope="module")
+def stripe_renders(demo_model, tmp_path_factory):
+    """Forehead-up and neutral renders of furrowed compressed maps in every variant (plus
+    ``view``), and ``expanded``: forehead-up base and full with the furrows in the expanded
+    maps instead."""
+    tmp = tmp_path_factory.mktemp("stripes")
+    variants = ["base", "albedo_only", "displacement_only", "full"]
+    expressions = {"forehead_up": FOREHEAD_UP, "neutral": {}}
+    tex = stripe_textures(tmp / "c", demo_model)
+    out, view = frontal_renders(demo_model, tex, expressions, variants, size=112)
+    tex = stripe_textures(tmp / "x", demo_model, which="expanded")
+    out["expanded"], _ = frontal_renders(
+        demo_model, tex, {"forehead_up": FOREHEAD_UP}, ["base", "full"], size=112
+    )
+    out["view"] = view
+    return out
+
+
+def _rgb8(passes):
+    from stages.render.shard import srgb8
+
+    return srgb8(passes["rgb"]).astype(np.int16)
+
+
+def test_wrinkle_maps_show_where_the_skin_compresses(stripe_renders):
+    """full differs clearly from base where c > 0; the depth moves by the furrows' 0.05 cm."""
+    import cv2
+
+    base, full = stripe_renders[("forehead_up", "base")], stripe_renders[("forehead_up", "full")]
+    comp, _ = stripe_renders["forehead_up"]
+    assert comp.max() > 0.9, "the expression must compress the forehead"
+    head = base["depth"] < 1e9
+    c = full["weights"][..., 0]
+    diff = np.abs(_rgb8(full) - _rgb8(base)).max(-1)
+    wrinkled = head & (c > 0.5)
+    assert wrinkled.sum() > 300, wrinkled.sum()
+    print(
+        f"\nfull vs base on the head: mean {diff[head].mean():.2f}, p99 {np.percentile(diff[head], 99):.1f} (8-bit); "
+        f"where c > 0.5: mean {diff[wrinkled].mean():.2f}"
+    )
+    assert np.percentile(diff[head], 99) > 10
+    assert diff[wrinkled].mean() > 3
+    # skin far from any weight looks the same up to the denoiser's reach (glossy eyes may
+    # reflect the furrowed skin)
+    weighted = (full["weights"].sum(-1) > 1e-3).astype(np.uint8)
+    skin = segmentation(base["seg"]) == 1
+    calm = skin & (cv2.dilate(weighted, np.ones((7, 7), np.uint8)) == 0)
+    assert calm.sum() > 100
+    assert np.mean(diff[calm] > 1) < 0.01, np.sort(diff[calm])[-10:]
+    # true displacement in model units: furrows 0.05 cm deep, into the skin (frontal view:
+    # away from the camera)
+    dz = (full["depth"] - base["depth"])[wrinkled & (c > 0.9)]
+    assert 0.6 * STRIPE_DEPTH < np.percentile(dz, 99) < 1.3 * STRIPE_DEPTH, np.percentile(dz, 99)
+    assert np.percentile(dz, 1) > -0.1 * STRIPE_DEPTH, np.percentile(dz, 1)
+    # each channel of the blend on its own
+    alb, disp = (stripe_renders[("forehead_up", v)] for v in ("albedo_only", "displacement_only"))
+    assert np.abs(alb["depth"] - base["depth"])[head].max() < 1e-4  # albedo moves no surface
+    dark = (_rgb8(alb) - _rgb8(base)).mean(-1)[wrinkled]
+    assert dark.mean() < -2, dark.mean()  # the furrows' albedo is darker
+    assert np.abs(disp["depth"] - base["depth"])[wrinkled].max() > 0.6 * STRIPE_DEPTH
+    assert np.abs(_rgb8(disp) - _rgb8(base)).max(-1)[wrinkled].mean() > 1
+
+
+def test_expansion_maps_show_where_the_skin_stretches(stripe_renders):
+    """The expansion weight x drives the expanded maps, and not the compressed ones."""
+    base, full = (stripe_renders["expanded"][("forehead_up", v)] for v in ("base", "full"))
+    head = base["depth"] < 1e9
+    c, x = full["weights"][..., 0], full["weights"][..., 1]
+    diff = np.abs(_rgb8(full) - _rgb8(base)).max(-1)
+    stretched, compressed = head & (x > 0.5) & (c < 0.05), head & (c > 0.5) & (x < 0.05)
+    assert stretched.sum() > 30 and compressed.sum() > 100, (stretched.sum(), compressed.sum())
+    assert diff[stretched].mean() > 3, diff[stretched].mean()
+    assert np.abs(full["depth"] - base["depth"])[stretched].max() > 0.6 * STRIPE_DEPTH
+    assert np.mean(diff[compressed] > 1) < 0.05
+
+
+def test_base_surface_is_the_mesh(demo_model, stripe_renders):
+    """Zero neutral displacement leaves the surface on the mesh (midlevel 0, model units)."""
+    view, base = stripe_renders["view"], stripe_renders[("neutral", "base")]
+    face = np.flatnonzero(demo_model.regions["face"])
+    world = (demo_model.vertices()[face] - view["centre"]) @ view["rotation"].T
+    uv, z, _ = R.project(world, view["world_to_camera"], view["K"])
+    H, W = base["depth"].shape
+    ij = np.floor(uv).astype(int)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < W) & (ij[:, 1] >= 0) & (ij[:, 1] < H)
+    err = np.abs(base["depth"][ij[inside, 1], ij[inside, 0]] - z[inside])
+    front = err < 0.3  # not hidden behind another part of the face
+    assert front.mean() > 0.7 and front.sum() > 200, (front.mean(), front.sum())
+    assert np.median(err[front]) < 0.03, np.median(err[front])
+
+
+def test_neutral_expression_renders_the_same_in_every_variant(stripe_renders):
+    """c = x = 0 everywhere: the wrinkle maps must not show (same seed: only render noise)."""
+    comp, expa = stripe_renders["neutral"]
+    assert comp.max() < 1e-6 and expa.max() < 1e-6
+    base = stripe_renders[("neutral", "base")]
+    head = base["depth"] < 1e9
+    for v in ("albedo_only", "displacement_only", "full"):
+        other = stripe_renders[("neutral", v)]
+        assert np.abs(_rgb8(other) - _rgb8(base)).max(-1)[head].max() <= 1, v
+        assert np.abs(other["depth"] - base["depth"])[head].max() < 1e-4, v
+
+
+def test_texture_colour_spaces(demo_model, tmp_path):
+    """Albedo EXRs are scene-linear colour, displacement maps non-colour data."""
+    import bpy
+
+    from stages.render.shard import build_scene, stage_udim
+
+    tex = stripe_textures(tmp_path / "tex", demo_model, size=16)
+    scene = build_scene(demo_model, R.resolve_config({"resolution": 16, "samples": 1}))
+    try:
+        scene.set_textures(stage_udim(tex, os.fspath(tmp_path / "stage")))
+        spaces = {
+            os.path.basename(img.filepath).split(".")[0]: img.colorspace_settings.name
+            for img in bpy.data.images
+            if img.filepath
+        }
+        assert set(spaces) == set(R.TEXTURE_KINDS), spaces
+        for kind, space in spaces.items():
+            want = "Non-Color" if kind.endswith("displacement") else "Linear Rec.709"
+            assert space == want, (kind, space)
+    finally:
+        scene.close()
+
+
+# ------------------------------------------------------------------------------- eyes
+def test_material_styles_of_eye_and_mouth_parts():
+    from stages.render.blender_styles import is_clear, other_material_style
+
+    for name in ("M_EyeSclera", "M_ScleraLeft", "M_EyeIris", "M_IrisRight", "M_EyePupil"):
+        assert other_material_style(name)[2] == 3, name  # eyes
+    assert max(other_material_style("M_EyePupil")[0]) < 0.02  # near black
+    assert min(other_material_style("M_EyeSclera")[0]) > 0.5  # white of the eye
+    iris = other_material_style("M_EyeIris")[0]
+    assert max(iris) < 0.3 and iris != other_material_style("M_EyePupil")[0]
+    assert other_material_style("M_MouthInterior")[2] == 5  # mouth interior
+    assert other_material_style("M_Teeth")[2] == 5
+    assert is_clear("M_LacrimalFluid") and not is_clear("M_EyeSclera")
+
+
+def test_eye_shading_finds_layered_ict_eyes(ict_model, demo_model):
+    from stages.render.eyes import OFF_EYE_ANGLE, eye_shading
+
+    eyes = eye_shading(ict_model)
+    assert eyes.cornea == {"M_ScleraLeft", "M_ScleraRight"}  # the sclera covers the iris
+    assert eyes.pupil == {"M_IrisLeft", "M_IrisRight"}  # no pupil material
+    v = ict_model.vertices()
+    for side, sign in (("L", 1), ("R", -1)):
+        centre, axis, radius = eyes.axes[side]
+        assert np.sign(centre[0]) == sign and 1.0 < radius < 2.0
+        assert axis[2] > 0.98 and np.sign(axis[0]) == sign  # forward, a little outward
+    iris = np.isin(ict_model.face_materials, [ict_model.materials.index("M_IrisLeft")])
+    iv = np.unique(ict_model.faces.indices[np.repeat(iris, ict_model.faces.sizes)])
+    assert eyes.angle[iv].min() < 6 and eyes.angle[iv].max() > 150  # a whole inner ball
+    assert np.all(eyes.angle[ict_model.regions["face"] & (v[:, 2] > 12)] == OFF_EYE_ANGLE)
+    # blinking moves the lids and the films along them, not the eyeballs
+    w = np.zeros(len(ict_model.expression_names))
+    w[[ict_model.expression_index(n) for n in ("eyeBlink_L", "eyeBlink_R")]] = 1.0
+    moved = np.linalg.norm(ict_model.vertices(expression=w) - v, axis=1)
+    assert moved[eyes.angle < OFF_EYE_ANGLE].max() < 1e-6
+    demo = eye_shading(demo_model)
+    assert not demo.cornea and not demo.pupil
+
+
+def _luminance(rgb):
+    return rgb @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def test_ict_open_eye_shows_iris_and_pupil_closed_eye_shows_lid(ict_model, tmp_path):
+    """Open: a dark pupil at the eye's axis and white sclera beside it; closed: lid skin."""
+    from stages.render.eyes import eye_shading
+
+    tex = make_textures(tmp_path / "tex", ict_model.skin_tiles, size=16)
+    poses = {"open": {}, "blink": {"eyeBlink_L": 1.0, "eyeBlink_R": 1.0}}
+    out, view = frontal_renders(ict_model, tex, poses, ["base"], size=128)
+    eyes = eye_shading(ict_model)
+
+    def to_pixels(points):
+        world = (np.atleast_2d(points) - view["centre"]) @ view["rotation"].T
+        return R.project(world, view["world_to_camera"], view["K"])[0]
+
+    for state, pose in poses.items():
+        passes = out[(state, "base")]
+        lum, seg = _luminance(passes["rgb"]), segmentation(passes["seg"])
+        w = np.zeros(len(ict_model.expression_names))
+        for name, value in pose.items():
+            w[ict_model.expression_index(name)] = value
+        verts = ict_model.vertices(expression=w)
+        for side, (centre, axis, radius) in eyes.axes.items():
+            px, py = to_pixels(centre + radius * axis)[0].astype(int)
+            lid_ix = np.concatenate([ict_model.eyelids[f"{k}_{side}"] for k in ("upper", "lower")])
+            uv = to_pixels(verts[lid_ix])
+            (x0, y0), (x1, y1) = np.floor(uv.min(0)).astype(int), np.ceil(uv.max(0)).astype(int)
+            box = (slice(y0, y1 + 1), slice(x0, x1 + 1))
+            near = (slice(py - 1, py + 2), slice(px - 1, px + 2))
+            if state == "open":
+                assert seg[py, px] == 3, (side, seg[near])
+                assert lum[near].min() < 0.06, (side, lum[near])  # the pupil (and a faint gloss)
+                white = (seg[box] == 3) & (lum[box] > 0.25)
+                assert white.sum() >= 5, side  # the sclera beside the iris
+            else:
+                assert seg[py, px] == 1, (side, seg[near])
+                assert np.mean(seg[box] == 3) < 0.05, side  # the lid covers the eye
+                assert np.mean(seg[box] == 1) > 0.9, side  # skin, no lash strips over the lid
+                assert np.mean(lum[box] < 0.08) < 0.1, side  # no dark band over the lid
+
+
+# ---------------------------------------------------------------------------- showcase
+def _pool_file(path, identity, textures):
+    doc = {
+        "identities": [identity],
+        "tiles": sorted({int(t) for by_tile in textures.values() for t in by_tile}),
+        "textures": {identity: {k: {str(t): p for t, p in v.items()} for k, v in textures.items()}},
+    }
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_showcase_figure(demo_model, tmp_path):
+    from stages.render.showcase import render_showcase
+
+    pool = _pool_file(tmp_path / "pool.json", "idS", stripe_textures(tmp_path / "t", demo_model))
+    res = render_showcase(
+        None,
+        pool,
+        tmp_path / "fig" / "showcase.png",
+        identity="idS",
+        expressions=("frown", "surprise"),
+        size=48,
+        samples=2,
+        config={"tension": {"strength": 8.0}},
+        model=demo_model,
+        progress=lambda s: None,
+    )
+    fig = read_image(res["out"])
+    w, h = res["resolution"]
+    assert h == 48 and w > h  # wider than high: both eyes and the forehead
+    assert fig.shape[0] > 2 * h and fig.shape[1] > 2 * w  # two rows, two columns, labels
+    assert res["stats"]["surprise"]["p99"] > 10 and res["stats"]["surprise"]["compressed_pixels"]
+    assert len(res["seconds"]) == 4
+
+
+def test_showcase_bad_input(demo_model, tmp_path):
+    from stages.render.showcase import render_showcase
+
+    pool = _pool_file(tmp_path / "pool.json", "idS", stripe_textures(tmp_path / "t", demo_model, 8))
+    kw = dict(model=demo_model, progress=lambda s: None)
+    with pytest.raises(
+        InputError, match=r"pool\.json: identity 'nobody' is not in the render pool"
+    ):
+        render_showcase(None, pool, tmp_path / "a.png", identity="nobody", **kw)
+    with pytest.raises(InputError, match="unknown showcase expression 'yawn'"):
+        render_showcase(None, pool, tmp_path / "a.png", identity="idS", expressions=["yawn"], **kw)
+    with pytest.raises(InputError, match=r"missing\.json: render pool listing does not exist"):
+        render_showcase(None, tmp_path / "missing.json", tmp_path / "a.png", identity="idS", **kw)
+    assert not (tmp_path / "a.png").exists()

@@ -169,7 +169,6 @@ def render_analog(
         ``dir``, ``images`` (count), ``eye_states`` (state -> count).
     """
     import stages.render  # noqa: F401 - bpy first (before anything that may load pymeshlab)
-    from stages.render import blender
     from stages.render.config import VARIANTS, available_hdris, resolve_config
     from stages.render.sampling import (
         head_transform,
@@ -179,11 +178,10 @@ def render_analog(
         world_to_camera,
     )
     from stages.render.shard import (
+        build_scene,
         check_textures,
         contact_sheet,
-        face_classes,
         image_truth,
-        kept_topology,
         replace_dir,
         stage_udim,
     )
@@ -215,23 +213,10 @@ def render_analog(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     stage = tmp / ".textures"
-    keep, indices, offsets, corner_uvs = kept_topology(model, cfg["hidden_materials"])
-    mats = [
-        (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
-        for n in model.materials
-    ]
     scene = None
     rows, sheet = [], []
     try:
-        scene = blender.Scene(
-            (indices, offsets),
-            corner_uvs,
-            model.n_vertices,
-            model.face_materials[keep],
-            mats,
-            face_classes(model, keep),
-            cfg,
-        )
+        scene = build_scene(model, cfg)  # the render shards' scene: eyes, hidden materials
         scene.set_variant(*VARIANTS["base"])
         zeros = np.zeros(model.n_vertices, np.float32)
         from stages.imageio import linear_to_srgb, write_image

@@ -14,6 +14,7 @@ import tempfile
 import bpy  # noqa: I001 - bpy must load before anything that may load pymeshlab
 import numpy as np
 
+from stages.render import blender_styles as styles
 from stages.render.blender_styles import other_material_style  # noqa: F401
 
 #: Colour AOVs that carry the one-hot segmentation (3 classes per AOV).
@@ -23,6 +24,27 @@ WEIGHT_AOV = "wrinkle"
 
 def _reset():
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def _socket(sockets, identifier: str):
+    """The socket of a node with this identifier (names repeat: a Mix node has three "A")."""
+    for sock in sockets:
+        if sock.identifier == identifier:
+            return sock
+    raise KeyError(f"no socket {identifier!r}; have {[s.identifier for s in sockets]}")
+
+
+def _smoothstep(nt, value, at: float, width: float):
+    """Output socket: 0 below ``at - width / 2``, 1 above ``at + width / 2``, smooth between."""
+    node = nt.nodes.new("ShaderNodeMapRange")
+    node.interpolation_type = "SMOOTHSTEP"
+    node.clamp = True
+    nt.links.new(value, _socket(node.inputs, "Value"))
+    _socket(node.inputs, "From Min").default_value = at - width / 2
+    _socket(node.inputs, "From Max").default_value = at + width / 2
+    _socket(node.inputs, "To Min").default_value = 0.0
+    _socket(node.inputs, "To Max").default_value = 1.0
+    return _socket(node.outputs, "Result")
 
 
 class Scene:
@@ -38,16 +60,30 @@ class Scene:
     face_materials : (F,) int
         Material slot of every face.
     materials : list of (name, kind, style)
-        ``kind`` ``"skin"`` (the wrinkle material) or ``"other"``; ``style`` is
-        ``(colour, roughness, class)`` for other materials.
+        ``kind``: ``"skin"`` (the wrinkle material), ``"other"`` (a flat colour),
+        ``"cornea"`` (a sclera that is clear cornea inside the limbus), ``"iris_pupil"``
+        (an iris with a pupil inside :data:`~stages.render.blender_styles.PUPIL_DEG`) or
+        ``"clear"`` (a tear film: clear and glossy, no segmentation class of its own);
+        ``style`` is ``(colour, roughness, class)`` for the non-skin kinds. The eye kinds read
+        the ``eye_angle`` vertex attribute (:func:`stages.render.eyes.eye_shading`).
     face_classes : (F,) int
         Segmentation class of every skin face (other faces use their material's class).
     config : dict
         Resolved render config.
+    vertex_attributes : dict of str -> (V,) float, optional
+        Static per-vertex float attributes (``eye_angle``).
     """
 
     def __init__(
-        self, polygons, corner_uvs, n_vertices, face_materials, materials, face_classes, config
+        self,
+        polygons,
+        corner_uvs,
+        n_vertices,
+        face_materials,
+        materials,
+        face_classes,
+        config,
+        vertex_attributes=None,
     ):
         _reset()
         self.config = config
@@ -58,10 +94,20 @@ class Scene:
         self.mesh, self.obj = self._build_mesh(
             polygons, corner_uvs, n_vertices, face_materials, face_classes
         )
+        for name, values in (vertex_attributes or {}).items():
+            values = np.asarray(values, np.float32)
+            if values.shape != (int(n_vertices),):
+                raise ValueError(f"vertex attribute {name!r} has shape {values.shape}")
+            self.mesh.attributes.new(name, "FLOAT", "POINT").data.foreach_set("value", values)
         self._gains = {}
         self._tex_nodes = {}
         for name, kind, style in materials:
-            mat = self._skin_material(name) if kind == "skin" else self._other_material(name, style)
+            if kind == "skin":
+                mat = self._skin_material(name)
+            elif kind in ("other", "cornea", "iris_pupil", "clear"):
+                mat = self._other_material(name, style, kind)
+            else:
+                raise ValueError(f"unknown material kind {kind!r} of material {name!r}")
             self.mesh.materials.append(mat)
         self._setup_displacement()
         self.camera = self._build_camera()
@@ -159,15 +205,54 @@ class Scene:
             outs.append(aov)
         return outs
 
-    def _other_material(self, name, style):
+    def _other_material(self, name, style, kind="other"):
         colour, roughness, klass = style
         mat = bpy.data.materials.new(name)
         nt = mat.node_tree
-        bsdf = nt.nodes["Principled BSDF"]
+        nodes, links = nt.nodes, nt.links
+        bsdf = nodes["Principled BSDF"]
         bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
         bsdf.inputs["Roughness"].default_value = roughness
-        self._onehot(nt, klass=klass)
-        w = nt.nodes.new("ShaderNodeOutputAOV")
+        if kind in ("cornea", "iris_pupil"):
+            angle = nodes.new("ShaderNodeAttribute")
+            angle.attribute_type = "GEOMETRY"
+            angle.attribute_name = "eye_angle"
+            edge = styles.EYE_EDGE_DEG
+        if kind == "iris_pupil":
+            # base colour: pupil inside PUPIL_DEG, the iris outside (soft edge)
+            inside = _smoothstep(nt, angle.outputs["Fac"], styles.PUPIL_DEG, edge)
+            mix = nodes.new("ShaderNodeMix")
+            mix.data_type = "RGBA"
+            links.new(inside, _socket(mix.inputs, "Factor_Float"))
+            _socket(mix.inputs, "A_Color").default_value = (*styles.pupil_style()[0], 1.0)
+            _socket(mix.inputs, "B_Color").default_value = (*colour, 1.0)
+            links.new(_socket(mix.outputs, "Result_Color"), bsdf.inputs["Base Color"])
+        elif kind in ("cornea", "clear"):
+            # clear film: transparent with a Fresnel-weighted gloss; a cornea is that inside
+            # the limbus and the sclera outside it (soft edge)
+            clear = nodes.new("ShaderNodeBsdfTransparent")
+            gloss = nodes.new("ShaderNodeBsdfGlossy")
+            gloss.inputs["Roughness"].default_value = styles.CORNEA_ROUGHNESS
+            fresnel = nodes.new("ShaderNodeFresnel")
+            fresnel.inputs["IOR"].default_value = styles.CORNEA_IOR
+            film = nodes.new("ShaderNodeMixShader")
+            links.new(fresnel.outputs["Fac"], _socket(film.inputs, "Fac"))
+            links.new(clear.outputs["BSDF"], _socket(film.inputs, "Shader"))
+            links.new(gloss.outputs["BSDF"], _socket(film.inputs, "Shader_001"))
+            surface = film.outputs["Shader"]
+            if kind == "cornea":
+                outside = _smoothstep(nt, angle.outputs["Fac"], styles.LIMBUS_DEG, edge)
+                mix = nodes.new("ShaderNodeMixShader")
+                links.new(outside, _socket(mix.inputs, "Fac"))
+                links.new(surface, _socket(mix.inputs, "Shader"))
+                links.new(bsdf.outputs["BSDF"], _socket(mix.inputs, "Shader_001"))
+                surface = mix.outputs["Shader"]
+            links.new(surface, nodes["Material Output"].inputs["Surface"])
+        if kind == "clear":  # the surface behind gives the pixel's class
+            self._onehot(nt, klass=-1)
+        else:
+            self._onehot(nt, klass=klass)
+        w = nodes.new("ShaderNodeOutputAOV")
         w.aov_name = WEIGHT_AOV
         w.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
         return mat
@@ -209,19 +294,19 @@ class Scene:
         def math(op, a, b):
             n = nodes.new("ShaderNodeMath")
             n.operation = op
-            links.new(a, n.inputs[0])
-            links.new(b, n.inputs[1])
-            return n.outputs[0]
+            links.new(a, _socket(n.inputs, "Value"))
+            links.new(b, _socket(n.inputs, "Value_001"))
+            return _socket(n.outputs, "Value")
 
         def vmath(op, a, b, scale=None):
             n = nodes.new("ShaderNodeVectorMath")
             n.operation = op
-            links.new(a, n.inputs[0])
+            links.new(a, _socket(n.inputs, "Vector"))
             if scale is not None:
-                links.new(scale, n.inputs["Scale"])
+                links.new(scale, _socket(n.inputs, "Scale"))
             else:
-                links.new(b, n.inputs[1])
-            return n.outputs["Vector"]
+                links.new(b, _socket(n.inputs, "Vector_001"))
+            return _socket(n.outputs, "Vector")
 
         blended = {}
         for channel in ("albedo", "displacement"):

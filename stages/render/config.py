@@ -88,7 +88,10 @@ DEFAULTS = {
     },
     "tension": {},
     "skin": {"roughness": 0.45, "specular": 0.5},
-    "hidden_materials": ["M_EyeOcclusion", "M_EyeBlend"],
+    # not rendered: ICT-FaceKit's eye occlusion and blend shells (shading helpers of a game
+    # eye shader) and its eyelash strips, which are cards for an alpha-masked lash texture
+    # and render as solid dark bands along the lids without it
+    "hidden_materials": ["M_EyeOcclusion", "M_EyeBlend", "M_EyeLashes"],
     "contact_sheet_columns": 8,
 }
 

@@ -154,6 +154,78 @@ def kept_topology(model, hidden):
     return keep, indices, offsets, uvs
 
 
+def scene_materials(model, eyes=None) -> list:
+    """``(name, kind, style)`` of every model material for :class:`stages.render.blender.Scene`.
+
+    Parameters
+    ----------
+    model : FaceModel
+    eyes : EyeShading, optional
+        :func:`stages.render.eyes.eye_shading` of the model (computed when not given).
+
+    Returns
+    -------
+    list of (str, str, tuple)
+        ``kind`` is ``"skin"`` for the model's skin materials, ``"cornea"`` for a sclera that
+        covers an iris, ``"iris_pupil"`` for an iris that carries the pupil, ``"clear"`` for a
+        tear film (:func:`~stages.render.blender_styles.is_clear`), else ``"other"``;
+        ``style`` is :func:`~stages.render.blender_styles.other_material_style`.
+    """
+    from stages.render.blender_styles import is_clear, other_material_style
+    from stages.render.eyes import eye_shading
+
+    eyes = eye_shading(model) if eyes is None else eyes
+    out = []
+    for name in model.materials:
+        if name in model.skin_materials:
+            kind = "skin"
+        elif name in eyes.cornea:
+            kind = "cornea"
+        elif name in eyes.pupil:
+            kind = "iris_pupil"
+        elif is_clear(name):
+            kind = "clear"
+        else:
+            kind = "other"
+        out.append((name, kind, other_material_style(name)))
+    return out
+
+
+def build_scene(model, cfg: dict):
+    """The Cycles scene of a face model (bpy loads here).
+
+    The model's faces without the config's ``hidden_materials``, its UVs, materials
+    (:func:`scene_materials`), segmentation classes (:func:`face_classes`) and the
+    ``eye_angle`` vertex attribute of the eye shaders.
+
+    Parameters
+    ----------
+    model : FaceModel
+    cfg : dict
+        Resolved render config (:func:`stages.render.config.resolve_config`).
+
+    Returns
+    -------
+    stages.render.blender.Scene
+        Call ``close()`` when done.
+    """
+    from stages.render import blender
+    from stages.render.eyes import eye_shading
+
+    keep, indices, offsets, corner_uvs = kept_topology(model, cfg["hidden_materials"])
+    eyes = eye_shading(model)
+    return blender.Scene(
+        (indices, offsets),
+        corner_uvs,
+        model.n_vertices,
+        model.face_materials[keep],
+        scene_materials(model, eyes),
+        face_classes(model, keep),
+        cfg,
+        vertex_attributes={"eye_angle": eyes.angle},
+    )
+
+
 def image_truth(model, world_vertices, w2c, K, visible_fn, camera_position):
     """Projected landmarks and eyelids with depth and visibility (for one image)."""
     lm = world_vertices[model.landmarks]
@@ -183,6 +255,13 @@ def camera_normals(normal_world: np.ndarray, w2c: np.ndarray) -> np.ndarray:
     n = normal_world @ w2c[:3, :3].T
     norm = np.linalg.norm(n, axis=-1, keepdims=True)
     return np.where(norm > 1e-6, n / np.maximum(norm, 1e-6), 0.0).astype(np.float32)
+
+
+def srgb8(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) linear render -> uint8 sRGB (clipped to [0, 1], rounded)."""
+    from stages.imageio import linear_to_srgb
+
+    return (linear_to_srgb(np.clip(rgb, 0.0, 1.0)) * 255 + 0.5).astype(np.uint8)
 
 
 def segmentation(onehot: np.ndarray) -> np.ndarray:
@@ -332,17 +411,10 @@ def render_shard(
     pool = sorted(textures)
     hdri_paths = available_hdris()
 
-    from stages.render import blender  # bpy loads here: validation passed
     from stages.tension import TensionParams, VertexGraph, tension_weights
 
     tparams = TensionParams.from_dict(cfg["tension"])
     graph = VertexGraph(model.edges, model.n_vertices)
-    keep, indices, offsets, corner_uvs = kept_topology(model, cfg["hidden_materials"])
-    face_mats = model.face_materials[keep]
-    mats = [
-        (n, "skin" if n in model.skin_materials else "other", blender.other_material_style(n))
-        for n in model.materials
-    ]
     out_dir = os.fspath(out_dir)
     shard_name = str(int(shard)) if shard_name is None else str(shard_name)
     remove_stale_partials(out_dir, shard_name, variants)
@@ -356,15 +428,7 @@ def render_shard(
     stage = os.path.join(out_dir, f".textures-{shard_name}-{os.getpid()}")
     scene = None
     try:
-        scene = blender.Scene(
-            (indices, offsets),
-            corner_uvs,
-            model.n_vertices,
-            face_mats,
-            mats,
-            face_classes(model, keep),
-            cfg,
-        )
+        scene = build_scene(model, cfg)  # bpy loads here: validation passed
         setup = time.perf_counter() - t_start
         progress(f"render shard {shard_name}: scene built in {setup:.2f} s ({model.name} model)")
         result = _render_images(
@@ -418,7 +482,7 @@ def _render_images(
 ):
     import pandas as pd
 
-    from stages.imageio import linear_to_srgb, write_image
+    from stages.imageio import write_image
     from stages.io import write_text
 
     rows = {v: [] for v in variants}
@@ -449,7 +513,7 @@ def _render_images(
             scene.set_variant(*VARIANTS[v])
             out = scene.render()
             d = tmp_dirs[v]
-            rgb = (linear_to_srgb(np.clip(out["rgb"], 0.0, 1.0)) * 255 + 0.5).astype(np.uint8)
+            rgb = srgb8(out["rgb"])
             write_image(os.path.join(d, f"{stem}.png"), rgb / 255.0)
             depth = np.where(out["depth"] < 1e9, out["depth"], 0.0)
             write_image(os.path.join(d, f"{stem}_depth.exr"), depth, dtype="float")

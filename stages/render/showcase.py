@@ -1,0 +1,540 @@
+"""Showcase figure: one textured identity in posed expressions, without and with wrinkles.
+
+For every named expression (:data:`stages.simulate.config.DEFAULT_POSED_EXPRESSIONS` gives the
+shape weights) the identity is rendered twice, ``base`` (neutral maps only) and ``full``
+(the tension-blended wrinkle maps), by the render shards' scene
+(:func:`stages.render.shard.build_scene`), with a frontal camera framed on the eyes and the
+forehead and a fixed world light. The figure has one column per expression, ``base`` above
+``full``, each crop ``size`` pixels high::
+
+    python -m stages.render.showcase --model results/model/face_model.npz \\
+        --pool results/renders/texture_pool.json --identity id000 \\
+        --out results/report/showcase.png --config config/config.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from stages.errors import InputError
+
+#: Expressions of the default figure (keys of ``DEFAULT_POSED_EXPRESSIONS``).
+DEFAULT_EXPRESSIONS = ("blink", "squint", "frown", "surprise")
+
+#: Rows of the figure, top to bottom.
+ROWS = ("base", "full")
+
+
+# ---------------------------------------------------------------------------- inputs
+def pool_textures(pool_path, identity: str, root=None) -> dict:
+    """One identity's maps from a render pool listing (``texture_pool.json``).
+
+    Parameters
+    ----------
+    pool_path : path
+        The listing written by :func:`stages.pool.write_pool`.
+    identity : str
+    root : path, optional
+        Folder that relative texture paths are relative to (the workflow's working
+        directory); the current directory by default.
+
+    Returns
+    -------
+    dict
+        kind -> {tile (int): path}.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not a pool listing, or the identity is not in it.
+    """
+    pool_path = os.fspath(pool_path)
+    if not os.path.isfile(pool_path):
+        raise InputError("render pool listing does not exist", pool_path)
+    try:
+        with open(pool_path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+        textures = doc["textures"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"not a render pool listing ({exc})", pool_path) from None
+    if identity not in textures:
+        raise InputError(
+            f"identity {identity!r} is not in the render pool; it has: {', '.join(textures)}",
+            pool_path,
+        )
+    base = os.getcwd() if root is None else os.fspath(root)
+    return {
+        kind: {int(t): os.path.join(base, p) for t, p in by_tile.items()}
+        for kind, by_tile in textures[identity].items()
+    }
+
+
+def expression_weights(model, expressions) -> dict:
+    """``name -> (X,) weights`` of the model's expression shapes for named posed expressions.
+
+    Parameters
+    ----------
+    model : FaceModel
+    expressions : sequence of str, or mapping of str -> {shape: weight}
+        Names of :data:`~stages.simulate.config.DEFAULT_POSED_EXPRESSIONS`, or the posed
+        expressions themselves.
+
+    Raises
+    ------
+    InputError
+        An unknown expression name, or a shape the model does not have.
+    """
+    from stages.simulate.config import DEFAULT_POSED_EXPRESSIONS
+
+    if isinstance(expressions, str):
+        expressions = [expressions]
+    if isinstance(expressions, Mapping):
+        posed = {str(k): dict(v) for k, v in expressions.items()}
+    else:
+        unknown = [e for e in expressions if e not in DEFAULT_POSED_EXPRESSIONS]
+        if unknown:
+            raise InputError(
+                f"unknown showcase expression {unknown[0]!r}; known: "
+                + ", ".join(DEFAULT_POSED_EXPRESSIONS)
+            )
+        posed = {e: DEFAULT_POSED_EXPRESSIONS[e] for e in expressions}
+    if not posed:
+        raise InputError("no showcase expressions given")
+    names = list(model.expression_names)
+    out = {}
+    for name, shapes in posed.items():
+        missing = [s for s in shapes if s not in names]
+        if missing:
+            raise InputError(
+                f"showcase expression {name!r} needs shape(s) {missing} that the "
+                f"{model.name} face model does not have"
+            )
+        w = np.zeros(len(names))
+        w[[names.index(s) for s in shapes]] = [float(x) for x in shapes.values()]
+        out[name] = w
+    return out
+
+
+# ---------------------------------------------------------------------------- framing
+def upper_face_box(model, rest: np.ndarray, below: float = 0.3, above: float = 0.85):
+    """Model-space box of the eyes and the forehead: ``[[x0, y0], [x1, y1]]`` (cm).
+
+    In units of the eye span ``e`` (outer lid corner to outer lid corner): a quarter of ``e``
+    beside the outer corners, ``below * e`` under the lowest lid point (the crow's feet and the
+    lower lids) and ``above * e`` over the highest (the brows and the forehead).
+
+    Parameters
+    ----------
+    model : FaceModel
+    rest : (V, 3) the identity's neutral mesh (model space)
+    below, above : float
+    """
+    lids = rest[np.concatenate([np.asarray(ix) for ix in model.eyelids.values()])]
+    (x0, y0), (x1, y1) = lids[:, :2].min(axis=0), lids[:, :2].max(axis=0)
+    e = x1 - x0
+    return np.array([[x0 - e / 4, y0 - below * e], [x1 + e / 4, y1 + above * e]], np.float64)
+
+
+def frontal_view(model, rest: np.ndarray, size: int, distance: float, sensor_width: float):
+    """Camera and placement that frame :func:`upper_face_box` frontally.
+
+    Parameters
+    ----------
+    model : FaceModel
+    rest : (V, 3) the identity's neutral mesh
+    size : int
+        Image height (px); the width follows the box's aspect.
+    distance : float
+        Camera distance (cm) from the box's centre.
+    sensor_width : float
+        Blender camera sensor width (mm).
+
+    Returns
+    -------
+    dict
+        ``centre`` (3,) model point at the world origin, ``rotation`` (3, 3) model -> world,
+        ``camera_matrix`` (4, 4), ``world_to_camera`` (4, 4), ``K`` (3, 3),
+        ``focal_length`` (mm), ``resolution`` [width, height].
+    """
+    from stages.render.sampling import MODEL_TO_WORLD, intrinsics, look_at_camera, world_to_camera
+
+    (x0, y0), (x1, y1) = upper_face_box(model, rest)
+    lids = np.concatenate([np.asarray(ix) for ix in model.eyelids.values()])
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, rest[lids, 2].mean()])
+    width = 2 * int(round(size * (x1 - x0) / (y1 - y0) / 2))
+    focal = sensor_width * distance / (x1 - x0)
+    cam = look_at_camera(distance, 0.0, 0.0)
+    return {
+        "centre": centre,
+        "rotation": MODEL_TO_WORLD,
+        "camera_matrix": cam,
+        "world_to_camera": world_to_camera(cam),
+        "K": intrinsics(focal, sensor_width, (width, int(size))),
+        "focal_length": focal,
+        "resolution": [width, int(size)],
+    }
+
+
+# ---------------------------------------------------------------------------- figure
+def _label(text: str, width: int, height: int, vertical: bool = False) -> np.ndarray:
+    """(height, width, 3) uint8 white strip with ``text`` centred (rotated when vertical)."""
+    import cv2
+
+    w, h = (height, width) if vertical else (width, height)
+    strip = np.full((h, w, 3), 255, np.uint8)
+    scale = max(0.4, h / 40.0)
+    thick = max(1, int(round(scale * 1.6)))
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    org = (max(0, (w - tw) // 2), (h + th) // 2)
+    cv2.putText(strip, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick, cv2.LINE_AA)
+    return np.ascontiguousarray(np.rot90(strip)) if vertical else strip
+
+
+def compose_figure(crops: dict, names, rows=ROWS, gap: int = 4) -> np.ndarray:
+    """The showcase grid: a column per expression, a row per variant, with labels.
+
+    Parameters
+    ----------
+    crops : dict
+        ``(expression, row) -> (H, W, 3) uint8``, all the same shape.
+    names : sequence of str
+        Expressions, left to right.
+    rows : sequence of str
+        Variants, top to bottom.
+    gap : int
+        White pixels between tiles.
+
+    Returns
+    -------
+    (H_fig, W_fig, 3) uint8
+    """
+    h, w = crops[(names[0], rows[0])].shape[:2]
+    band = max(24, h // 8)
+    grid = [[_label("", band, band)] + [_label(n, w, band) for n in names]]
+    for r in rows:
+        grid.append([_label(r, band, h, vertical=True)] + [crops[(n, r)] for n in names])
+    out_rows = []
+    for cells in grid:
+        parts = []
+        for k, cell in enumerate(cells):
+            parts.append(cell)
+            if k + 1 < len(cells):
+                parts.append(np.full((cell.shape[0], gap, 3), 255, np.uint8))
+        out_rows.append(np.concatenate(parts, axis=1))
+    sep = np.full((gap, out_rows[0].shape[1], 3), 255, np.uint8)
+    return np.concatenate([x for r in out_rows for x in (r, sep)][:-1], axis=0)
+
+
+# ---------------------------------------------------------------------------- rendering
+def render_expressions(
+    model,
+    textures: dict,
+    weights: dict,
+    cfg: dict,
+    view: dict,
+    *,
+    variants=ROWS,
+    shape=None,
+    hdri: str = "studio",
+    hdri_rotation: float = 0.0,
+    hdri_strength: float = 1.0,
+    seed: int = 0,
+    progress=print,
+) -> dict:
+    """Render posed expressions of one textured face in every variant from one camera.
+
+    bpy loads here. Every render uses the Cycles seed ``seed``, so variants of an expression
+    differ only by the wrinkle blend.
+
+    Parameters
+    ----------
+    model : FaceModel
+    textures : dict
+        kind -> {tile: path} (:func:`stages.render.shard.check_textures` of one identity).
+    weights : dict
+        expression name -> (X,) expression weights (:func:`expression_weights`).
+    cfg : dict
+        Resolved render config; ``resolution`` must be ``view["resolution"]``.
+    view : dict
+        :func:`frontal_view` (or the same keys).
+    variants : sequence of str
+        Keys of :data:`stages.render.config.VARIANTS`.
+    shape : (I,) float, optional
+        Identity-shape coefficients.
+    hdri : str
+        Name of one of Blender's world HDRIs.
+    hdri_rotation, hdri_strength : float
+    seed : int
+    progress : callable
+
+    Returns
+    -------
+    dict
+        ``(expression, variant)`` -> the passes of :meth:`stages.render.blender.Scene.render`
+        (``rgb`` (H, W, 3) linear, ``depth`` (H, W), ``seg`` (H, W, 9), ``weights``
+        (H, W, 2), ...) plus ``seconds``; ``expression`` -> ``(compression, expansion)``, the
+        per-vertex weights (V,) each.
+    """
+    from stages.render.config import VARIANTS, available_hdris
+    from stages.render.shard import build_scene, stage_udim
+    from stages.tension import TensionParams, VertexGraph, tension_weights
+
+    tparams = TensionParams.from_dict(cfg["tension"])
+    graph = VertexGraph(model.edges, model.n_vertices)
+    rest = model.vertices(identity=shape)
+    stage = tempfile.mkdtemp(prefix="showcase-")
+    out = {}
+    scene = None
+    try:
+        scene = build_scene(model, cfg)
+        scene.set_textures(stage_udim(textures, stage))
+        scene.set_camera(view["camera_matrix"], view["focal_length"])
+        scene.set_world(available_hdris()[hdri], float(hdri_rotation), float(hdri_strength))
+        for name, w in weights.items():  # one posed mesh per expression
+            deformed = model.vertices(identity=shape, expression=w)
+            _, comp, expa = tension_weights(rest, deformed[None], model.edges, tparams, graph)
+            comp, expa = np.ascontiguousarray(comp[0]), np.ascontiguousarray(expa[0])
+            scene.set_mesh((deformed - view["centre"]) @ view["rotation"].T, comp, expa)
+            out[name] = (comp, expa)
+            for v in variants:
+                scene.set_variant(*VARIANTS[v])
+                scene.set_seed(int(seed))
+                t0 = time.perf_counter()
+                passes = scene.render()
+                passes["seconds"] = time.perf_counter() - t0
+                out[(name, v)] = passes
+                progress(f"showcase: {name} {v} {passes['seconds']:.2f} s")
+    finally:
+        if scene is not None:
+            scene.close()
+        shutil.rmtree(stage, ignore_errors=True)
+    return out
+
+
+def variant_difference(a: dict, b: dict) -> np.ndarray:
+    """(N,) max-over-channels ``|a - b|`` of two renders' 8-bit sRGB over ``a``'s surface."""
+    from stages.render.shard import srgb8
+
+    diff = np.abs(srgb8(a["rgb"]).astype(np.int16) - srgb8(b["rgb"]).astype(np.int16))
+    return diff.max(axis=-1)[a["depth"] < 1e9]
+
+
+# ---------------------------------------------------------------------------- entry point
+def render_showcase(
+    model_path,
+    pool_path,
+    out_png,
+    *,
+    identity: str,
+    expressions=DEFAULT_EXPRESSIONS,
+    size: int = 256,
+    samples: int = 32,
+    config: dict | None = None,
+    shape=None,
+    hdri: str = "studio",
+    hdri_rotation: float = 0.0,
+    hdri_strength: float = 1.0,
+    distance: float = 60.0,
+    seed: int = 0,
+    root=None,
+    model=None,
+    progress=print,
+) -> dict:
+    """Render the showcase figure of one pool identity (see the module docstring).
+
+    Parameters
+    ----------
+    model_path : path
+        ``face_model.npz`` (:func:`stages.facemodel.load`).
+    pool_path : path
+        ``texture_pool.json`` (:func:`stages.pool.write_pool`).
+    out_png : path
+        The figure (written atomically).
+    identity : str
+        A textured identity of the pool.
+    expressions : sequence of str or mapping
+        Posed expressions (:func:`expression_weights`), left to right.
+    size : int
+        Height of every crop (px); the width follows the eyes-and-forehead box.
+    samples : int
+        Cycles samples per render.
+    config : dict, optional
+        The ``render`` config section (:func:`stages.render.config.resolve_config`); its
+        ``tension`` sets the wrinkle weights, its displacement, skin, denoise and threads
+        settings apply. Resolution, samples, camera and lighting come from the arguments.
+    shape : (I,) float, optional
+        Identity-shape coefficients of the face (the model's mean face by default).
+    hdri : str
+        One of Blender's world HDRIs (:func:`stages.render.config.available_hdris`).
+    hdri_rotation, hdri_strength : float
+        World rotation (degrees) and strength.
+    distance : float
+        Camera distance (cm).
+    seed : int
+        Cycles seed of every render (``base`` and ``full`` of an expression share it).
+    root : path, optional
+        Folder that the pool's relative paths are relative to (default: current directory).
+    model : FaceModel, optional
+        Already loaded model (skips reading ``model_path``).
+    progress : callable
+
+    Returns
+    -------
+    dict
+        ``out`` (path), ``resolution`` [width, height], ``seconds`` (per render),
+        ``stats``: expression -> ``{"mean", "p99"}`` of ``|full - base|`` (8-bit levels) over
+        the face's pixels and ``compressed_pixels`` (pixels with compression > 0.3).
+
+    Raises
+    ------
+    InputError
+        Before anything renders: a missing or malformed pool, model or texture, an identity not
+        in the pool, an unknown expression or HDRI, a bad size or config.
+    """
+    from stages.render.config import available_hdris, resolve_config
+    from stages.render.shard import check_textures, srgb8
+
+    if isinstance(size, bool) or int(size) != size or int(size) < 16:
+        raise InputError(f"showcase size must be an integer >= 16, got {size!r}")
+    if model is None:
+        from stages.facemodel import load
+
+        model = load(model_path)
+    if not model.eyelids:
+        raise InputError("face model has no eyelids to frame the eyes", model_path)
+    weights = expression_weights(model, expressions)
+    hdris = available_hdris()
+    if hdri not in hdris:
+        raise InputError(f"unknown HDRI {hdri!r}; Blender ships: " + ", ".join(hdris))
+    textures = check_textures(
+        {identity: pool_textures(pool_path, identity, root)}, model.skin_tiles
+    )[identity]
+    cfg = dict(config or {})
+    cfg.update(resolution=int(size), samples=int(samples))
+    cfg["lighting"] = dict(cfg.get("lighting") or {}, hdris=[hdri])
+    cfg = resolve_config(cfg)
+    rest = model.vertices(identity=shape)
+    view = frontal_view(model, rest, int(size), float(distance), cfg["camera"]["sensor_width"])
+    cfg["resolution"] = view["resolution"]
+    renders = render_expressions(
+        model,
+        textures,
+        weights,
+        cfg,
+        view,
+        shape=shape,
+        hdri=hdri,
+        hdri_rotation=hdri_rotation,
+        hdri_strength=hdri_strength,
+        seed=seed,
+        progress=progress,
+    )
+    crops, stats = {}, {}
+    for name in weights:
+        for row in ROWS:
+            crops[(name, row)] = srgb8(renders[(name, row)]["rgb"])
+        diff = variant_difference(renders[(name, "full")], renders[(name, "base")])
+        stats[name] = {
+            "mean": float(diff.mean()) if diff.size else 0.0,
+            "p99": float(np.percentile(diff, 99)) if diff.size else 0.0,
+            "compressed_pixels": int((renders[(name, "full")]["weights"][..., 0] > 0.3).sum()),
+        }
+
+    from stages.imageio import write_image
+
+    figure = compose_figure(crops, list(weights))
+    out_png = os.fspath(out_png)
+    os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
+    write_image(out_png, figure / 255.0)
+    progress(f"showcase: wrote {out_png} ({figure.shape[1]} x {figure.shape[0]} px)")
+    seconds = [r["seconds"] for k, r in renders.items() if isinstance(k, tuple)]
+    return {"out": out_png, "resolution": view["resolution"], "seconds": seconds, "stats": stats}
+
+
+def _load_configs(paths) -> dict:
+    """The pipeline config layered from YAML files (later files win, key by key)."""
+    import yaml
+
+    def merge(a, b):
+        out = dict(a)
+        for k, v in b.items():
+            out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        return out
+
+    doc = {}
+    for path in paths or ():
+        try:
+            with open(path, encoding="utf-8") as fh:
+                part = yaml.safe_load(fh) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(f"cannot read config ({exc})", path) from None
+        if not isinstance(part, dict):
+            raise InputError("config is not a mapping", path)
+        doc = merge(doc, part)
+    return doc
+
+
+def main(argv=None) -> int:
+    """Command line: ``python -m stages.render.showcase --help``."""
+    p = argparse.ArgumentParser(
+        prog="python -m stages.render.showcase",
+        description="Render one pool identity in posed expressions, base above full, framed "
+        "on the eyes and the forehead, into one PNG figure.",
+    )
+    p.add_argument("--model", required=True, help="face_model.npz")
+    p.add_argument("--pool", required=True, help="texture_pool.json (render pool listing)")
+    p.add_argument("--identity", required=True, help="textured identity of the pool")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.add_argument("--expressions", nargs="+", default=list(DEFAULT_EXPRESSIONS))
+    p.add_argument("--size", type=int, default=256, help="crop height in px (default 256)")
+    p.add_argument("--samples", type=int, default=32)
+    p.add_argument(
+        "--config",
+        nargs="*",
+        default=[],
+        help="pipeline config YAML file(s), later ones win; their render and tension "
+        "sections apply",
+    )
+    p.add_argument("--threads", type=int, default=0, help="render threads (0: automatic)")
+    p.add_argument("--hdri", default="studio")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--root", default=None, help="folder the pool's relative paths start from")
+    args = p.parse_args(argv)
+    doc = _load_configs(args.config)
+    config = dict(doc.get("render") or {})
+    config.setdefault("tension", dict(doc.get("tension") or {}))
+    config["threads"] = args.threads
+    try:
+        res = render_showcase(
+            args.model,
+            args.pool,
+            args.out,
+            identity=args.identity,
+            expressions=args.expressions,
+            size=args.size,
+            samples=args.samples,
+            config=config,
+            hdri=args.hdri,
+            seed=args.seed,
+            root=args.root,
+        )
+    except InputError as exc:
+        p.exit(2, f"error: {exc}\n")
+    for name, s in res["stats"].items():
+        print(
+            f"{name}: |full - base| mean {s['mean']:.2f}, p99 {s['p99']:.1f} (8-bit), "
+            f"{s['compressed_pixels']} px compressed > 0.3"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
