@@ -21,7 +21,7 @@ scans:
   source: demo            # simulate the scan library; or the folder of real scans
   identities: 6
   expression_identities: 3
-  expressions: [surprise, smile, frown, squint, blink]
+  expressions: [surprise, smile, frown, squint, blink, wink_L]
   texture_size: 512
 
 wrinkles:

@@ -22,7 +22,7 @@ scans:
   source: demo
   identities: 4
   expression_identities: 2
-  expressions: [surprise, smile, squint]
+  expressions: [surprise, smile, squint, blink]
   texture_size: 512
 
 wrinkles:

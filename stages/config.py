@@ -97,6 +97,44 @@ def posed_expressions(config: dict) -> dict:
         raise InputError(f"config scans: {exc}") from None
 
 
+def showcase_settings(config: dict, expression_identities) -> tuple:
+    """``(identity, {name: {shape: weight}})`` of the showcase figure, checked.
+
+    ``(None, {})`` when the figure is off (``showcase.enabled`` or ``render_shards.enabled``
+    false). The identity defaults to the first of ``expression_identities`` (None when there is none);
+    the expressions are simulator names or ``scans.posed`` entries.
+    """
+    from stages.simulate import DEFAULT_POSED_EXPRESSIONS
+
+    show = config["showcase"]
+    if not (show["enabled"] and config["render_shards"]["enabled"]):
+        return None, {}
+    posed = {**DEFAULT_POSED_EXPRESSIONS, **config["scans"].get("posed", {})}
+    unknown = [e for e in show["expressions"] if e not in posed]
+    if unknown:
+        raise InputError(
+            f"config showcase.expressions: unknown expression {unknown[0]!r}; known: "
+            + ", ".join(posed)
+        )
+    shapes = set(model_expression_names(config))
+    for name in show["expressions"]:
+        missing = sorted(set(posed[name]) - shapes)
+        if missing:
+            raise InputError(
+                f"config showcase.expressions: {name!r} needs shape(s) {', '.join(missing)} "
+                "that the face model does not have"
+            )
+    identity = show["identity"]
+    if identity is None:
+        identity = expression_identities[0] if expression_identities else None
+    elif identity not in expression_identities:
+        raise InputError(
+            f"config showcase.identity {identity!r} has no wrinkle maps from scans; "
+            "identities with expression scans: " + ", ".join(expression_identities)
+        )
+    return identity, {e: dict(posed[e]) for e in show["expressions"]}
+
+
 def identity_table(config: dict) -> list:
     """Rows ``{"identity", "index", "expressions"}`` of every identity, known at dry-run time.
 

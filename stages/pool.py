@@ -23,20 +23,20 @@ MAP_NAMES = (
 )
 
 
-def texture_pool(identities, scan_root, tiles, wrinkles_root="results/wrinkles") -> dict:
+def texture_pool(identities, clean_root, tiles, wrinkles_root="results/wrinkles") -> dict:
     """``{identity: {kind: {tile: path}}}`` with the kinds of ``stages.render.TEXTURE_KINDS``.
 
-    The neutral textures are the artist-clean ones of the scan library
-    (``<scan_root>/<identity>/neutral/clean_{albedo,displacement}.<tile>.exr``).
+    The neutral textures are the identity's clean neutral
+    (``<clean_root>/<identity>/neutral/{albedo,displacement}.<tile>.exr``).
     """
     pool = {}
     for identity in identities:
-        neutral = os.path.join(scan_root, identity, "neutral")
+        neutral = os.path.join(clean_root, identity, "neutral")
         wr = os.path.join(wrinkles_root, identity)
         pool[identity] = {
-            "neutral_albedo": {t: os.path.join(neutral, f"clean_albedo.{t}.exr") for t in tiles},
+            "neutral_albedo": {t: os.path.join(neutral, f"albedo.{t}.exr") for t in tiles},
             "neutral_displacement": {
-                t: os.path.join(neutral, f"clean_displacement.{t}.exr") for t in tiles
+                t: os.path.join(neutral, f"displacement.{t}.exr") for t in tiles
             },
             **{m: {t: os.path.join(wr, f"{m}.{t}.exr") for t in tiles} for m in MAP_NAMES},
         }
@@ -44,7 +44,7 @@ def texture_pool(identities, scan_root, tiles, wrinkles_root="results/wrinkles")
 
 
 def write_pool(
-    path, identities, scan_root, tiles, wrinkles_root="results/wrinkles", progress=print
+    path, identities, clean_root, tiles, wrinkles_root="results/wrinkles", progress=print
 ):
     """Check that every pool file exists and write the pool with file sizes as JSON.
 
@@ -53,7 +53,7 @@ def write_pool(
     InputError
         A texture of the pool is missing (named).
     """
-    pool = texture_pool(identities, scan_root, tiles, wrinkles_root)
+    pool = texture_pool(identities, clean_root, tiles, wrinkles_root)
     sizes = {}
     for kinds in pool.values():
         for by_tile in kinds.values():

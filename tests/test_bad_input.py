@@ -43,6 +43,8 @@ def base(tmp_path_factory):
         expressions={"smile": DEFAULT_POSED_EXPRESSIONS["smile"]}, texture_size=S,
         progress=lambda *_: None,
     )  # fmt: skip
+    # a clean neutral in model UV (what an artist delivers), then no truth: a real library
+    shutil.copytree(root / "lib" / "ann" / "truth" / "neutral", root / "clean_neutral")
     shutil.rmtree(root / "lib" / "ann" / "truth")
     return root, model
 
@@ -57,6 +59,7 @@ class Ctx:
         self.model_path = self.root / "model.npz"
         self.lib = self.root / "lib"
         self.neutral = self.lib / "ann" / "neutral"
+        self.clean_dir = self.root / "clean_neutral"  # a clean neutral in model UV
         self.smile = self.lib / "ann" / "smile"
         self.out = tmp / "out"
         self.rng = np.random.default_rng(0)
@@ -112,8 +115,8 @@ class Ctx:
                 {"smile": {1001: files["tension"]}},
                 {"smile": {1001: files["albedo"]}},
                 {"smile": {1001: files["displacement"]}},
-                {1001: self.neutral / "clean_albedo.1001.exr"},
-                {1001: self.neutral / "clean_displacement.1001.exr"},
+                {1001: self.clean_dir / "albedo.1001.exr"},
+                {1001: self.clean_dir / "displacement.1001.exr"},
                 maps, manifest, preview, temperature=temperature, progress=lambda *_: None,
             )  # fmt: skip
 
@@ -127,8 +130,8 @@ class Ctx:
             "coverage": self.image(d / "coverage.1001.png", 1, value=1.0),
             "coarse": self.image(d / "coarse.1001.png", 1, value=1.0),
             "fine": self.image(d / "fine.1001.png", 1, value=0.0),
-            "clean_albedo": self.neutral / "clean_albedo.1001.exr",
-            "clean_displacement": self.neutral / "clean_displacement.1001.exr",
+            "clean_albedo": self.clean_dir / "albedo.1001.exr",
+            "clean_displacement": self.clean_dir / "displacement.1001.exr",
         }
 
     def clean(self, f):
@@ -170,8 +173,8 @@ class Ctx:
         from stages.wrinkles import wrinkle_map_paths
 
         neutral = {
-            "albedo": {1001: self.neutral / "clean_albedo.1001.exr"},
-            "displacement": {1001: self.neutral / "clean_displacement.1001.exr"},
+            "albedo": {1001: self.clean_dir / "albedo.1001.exr"},
+            "displacement": {1001: self.clean_dir / "displacement.1001.exr"},
         }
         source_maps = {m: {1001: self.image(self.root / "src" / f"{m}.1001.exr",
                                             1 if m.endswith("displacement") else 3)}
@@ -423,8 +426,12 @@ def _pool_missing_map(c):
     from stages.pool import write_pool
 
     out = c.out / "texture_pool.json"
-    # the clean neutrals exist (the library), ann's wrinkle maps were never made
-    call = lambda: write_pool(out, ["ann"], c.lib, [1001], c.root / "wrinkles", **QUIET)  # noqa: E731
+    # the clean neutrals exist, ann's wrinkle maps were never made
+    clean = c.root / "textures_clean"
+    (clean / "ann").mkdir(parents=True, exist_ok=True)
+    if not (clean / "ann" / "neutral").exists():
+        shutil.copytree(c.clean_dir, clean / "ann" / "neutral")
+    call = lambda: write_pool(out, ["ann"], clean, [1001], c.root / "wrinkles", **QUIET)  # noqa: E731
     return call, [out], c.root / "wrinkles" / "ann" / "compressed_albedo.1001.exr"
 
 

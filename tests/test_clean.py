@@ -34,8 +34,8 @@ def _load_identity(root, tiles, expressions):
     out = {}
     for t in tiles:
         d = {
-            "clean_a": _read(root / "neutral" / f"clean_albedo.{t}.exr"),
-            "clean_d": _read(root / "neutral" / f"clean_displacement.{t}.exr")[..., 0],
+            "clean_a": _read(root / "truth" / "neutral" / f"albedo.{t}.exr"),
+            "clean_d": _read(root / "truth" / "neutral" / f"displacement.{t}.exr")[..., 0],
         }
         for scan in ("neutral", *expressions):
             tr = root / "truth" / scan
@@ -273,8 +273,8 @@ def _run_all(model_path, clean_root, tmp, tiles, expr):
     tex = tmp / "textures"
     fine = {t: str(tmp / "masks" / "id" / f"fine.{t}.png") for t in tiles}
     stats = run_fine_mask(
-        [clean_root / "neutral" / f"clean_albedo.{t}.exr" for t in tiles],
-        [clean_root / "neutral" / f"clean_displacement.{t}.exr" for t in tiles],
+        [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
+        [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
         {t: tex / "neutral" / f"albedo.{t}.exr" for t in tiles},
         str(tex / "neutral" / "displacement.{tile}.exr"),
         coarse, fine, params={"close_kernel": 3},
@@ -285,8 +285,8 @@ def _run_all(model_path, clean_root, tmp, tiles, expr):
         [tex / expr / f"albedo.{t}.exr" for t in tiles],
         [tex / expr / f"displacement.{t}.exr" for t in tiles],
         [tex / expr / f"coverage.{t}.png" for t in tiles],
-        [clean_root / "neutral" / f"clean_albedo.{t}.exr" for t in tiles],
-        [clean_root / "neutral" / f"clean_displacement.{t}.exr" for t in tiles],
+        [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
+        [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
         coarse, list(fine.values()),
         str(out / "albedo.{tile}.exr"), [out / f"displacement.{t}.exr" for t in tiles],
         preview_png=out / "preview.png", preview_size=64, **QUIET,
@@ -350,8 +350,8 @@ def test_bad_inputs_name_the_file(demo_data, tmp_path):
     root, data = ids[0]
     d = data[1001]
     write_image(tmp_path / "coarse.1001.png", coarse_arr[1001])
-    clean_a = root / "neutral" / "clean_albedo.1001.exr"
-    clean_d = root / "neutral" / "clean_displacement.1001.exr"
+    clean_a = root / "truth" / "neutral" / "albedo.1001.exr"
+    clean_d = root / "truth" / "neutral" / "displacement.1001.exr"
     raw_a = root / "truth" / "neutral" / "raw_albedo.1001.exr"
     raw_d = root / "truth" / "neutral" / "raw_displacement.1001.exr"
     write_image(tmp_path / "small.1001.png", coarse_arr[1001][:128, :128])
@@ -397,3 +397,69 @@ def test_bad_inputs_name_the_file(demo_data, tmp_path):
             [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"], **QUIET,
         )  # fmt: skip
     assert not (tmp_path / "o_a.1001.exr").exists()
+
+
+# ---------------------------------------------------------------- clean neutral (repair)
+def test_repair_tile_fills_only_the_marked_texels():
+    from stages.clean import repair_tile
+
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:64, 0:64].astype(np.float32)
+    albedo = np.stack([0.3 + 0.002 * xx, 0.25 + 0.001 * yy, np.full_like(xx, 0.2)], -1)
+    disp = 0.001 * np.sin(xx / 9.0)
+    region = np.zeros((64, 64), bool)
+    region[20:24, 30:33] = True  # an artefact: a bright blob, raised
+    raw_a, raw_d = albedo.copy(), disp.copy()
+    raw_a[region] = 0.95
+    raw_d[region] += 0.02
+    raw_a[5, 5] = rng.random(3)  # not marked: must stay
+    out_a, out_d = repair_tile(raw_a, raw_d, region)
+    np.testing.assert_array_equal(out_a[~region], raw_a[~region])
+    np.testing.assert_array_equal(out_d[~region], raw_d[~region])
+    assert np.abs(out_a[region] - albedo[region]).max() < 0.02  # the smooth skin around it
+    assert np.abs(out_d[region] - disp[region]).max() < 0.002
+    with pytest.raises(ValueError, match="repair_tile"):
+        repair_tile(raw_a, raw_d, region[:32])
+
+
+def test_run_repair_neutral_edit_layer_and_override(tmp_path):
+    import json
+
+    from stages.clean import run_repair_neutral
+
+    rng = np.random.default_rng(1)
+    d = tmp_path / "baked"
+    a = rng.random((32, 32, 3), dtype=np.float32)
+    write_image(d / "albedo.1001.exr", a)
+    write_image(d / "displacement.1001.exr", np.zeros((32, 32, 1), np.float32), dtype="float")
+    edit = np.zeros((32, 32), np.float32)
+    edit[10:12, 10:12] = 1.0
+    write_image(d / "edit.1001.png", edit)
+    write_image(d / "coverage.1001.png", np.ones((32, 32), np.float32))
+    out = tmp_path / "clean"
+    args = ([d / "albedo.1001.exr"], [d / "displacement.1001.exr"], [d / "edit.1001.png"],
+            [d / "coverage.1001.png"], [out / "albedo.1001.exr"], [out / "displacement.1001.exr"],
+            out / "repair.json")  # fmt: skip
+    report = run_repair_neutral(*args, preview_png=out / "preview.png", **QUIET)
+    assert report["source"] == "edit layer" and report["tiles"]["1001"]["repaired_texels"] == 4
+    clean = read_image(out / "albedo.1001.exr")
+    same = edit < 0.5
+    np.testing.assert_allclose(clean[same], a[same], atol=1e-3)  # half EXR
+    assert json.loads((out / "repair.json").read_text())["source"] == "edit layer"
+    # an artist's clean neutral supplied with the library wins
+    o = tmp_path / "override"
+    write_image(o / "clean_albedo.1001.exr", np.full((32, 32, 3), 0.5, np.float32))
+    write_image(o / "clean_displacement.1001.exr", np.zeros((32, 32, 1), np.float32))
+    report = run_repair_neutral(
+        *args, override_albedo=[o / "clean_albedo.1001.exr"],
+        override_displacement=[o / "clean_displacement.1001.exr"], **QUIET,
+    )  # fmt: skip
+    assert report["source"] == "override"
+    np.testing.assert_allclose(read_image(out / "albedo.1001.exr"), 0.5, atol=1e-3)
+    # an override of another size names the file
+    write_image(o / "clean_albedo.1001.exr", np.full((16, 16, 3), 0.5, np.float32))
+    with pytest.raises(InputError, match=r"clean_albedo\.1001\.exr.*16x16"):
+        run_repair_neutral(
+            *args, override_albedo=[o / "clean_albedo.1001.exr"],
+            override_displacement=[o / "clean_displacement.1001.exr"], **QUIET,
+        )  # fmt: skip

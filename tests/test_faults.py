@@ -46,6 +46,8 @@ render_shards:
 render:
   resolution: 32
   samples: 1
+showcase:
+  enabled: false  # its own tests render it (tests/test_render.py)
 evaluate:
   enabled: false  # these tests plan the pipeline's jobs; the evaluation has its own tests
 """
@@ -260,6 +262,7 @@ def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
     assert jobs == {
         "simulate_scans": 1,
         "register_scan": 1,
+        "repair_neutral": 1,
         "select_graft_source": 1,
         "graft_wrinkles": 1,
         "list_render_pool": 1,

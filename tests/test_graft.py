@@ -37,7 +37,8 @@ QUIET = {"progress": lambda *_: None}
 
 
 def _clean(d, kind, tiles):
-    return {t: d / "neutral" / f"clean_{kind}.{t}.exr" for t in tiles}
+    """The identity's clean neutral in model UV (the simulator's truth stands in for it)."""
+    return {t: d / "truth" / "neutral" / f"{kind}.{t}.exr" for t in tiles}
 
 
 @pytest.fixture(scope="module")

@@ -15,9 +15,18 @@ atlas:
 scans:
   identities: 2
   expression_identities: 1
-  expressions: [surprise, smile]
-  texture_size: 256
+  expressions: [surprise, frown, blink]
+  texture_size: 512
+render_shards:
+  count: 1
+  images_per_shard: 4
+  variants: [base, full]
+render:
+  resolution: 256
+  samples: 8
+  expression: {blink_share: 0.3, wink_share: 0.0, squint_share: 0.3, neutral_share: 0.3}
 """
+EXPRESSIONS = ("surprise", "frown", "blink")
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +34,9 @@ def pipeline(tmp_path_factory):
     work = copy_workflow(tmp_path_factory.mktemp("pipeline"))
     (work / "config" / "tiny.yaml").write_text(CONFIG)
     targets = [
-        "results/textures_clean/id000/surprise/preview.png",
-        "results/textures_clean/id000/smile/preview.png",
+        "results/wrinkles/id000/manifest.json",
         "results/registered/id001/neutral.npz",
+        "results/renders/full/1-of-1",
     ]
     run_snakemake(work, *targets, "--configfile", "config/tiny.yaml")
     return work
@@ -50,30 +59,104 @@ def test_registered_meshes_match_the_truth(pipeline):
         assert np.median(err) < 0.005 and np.percentile(err, 95) < 0.015, (identity, scan)
 
 
-def test_cleaned_textures_approach_the_truth(pipeline):
+def test_fine_mask_finds_the_artefacts(pipeline):
+    """The fine mask, from the pipeline's own clean neutral, against the true artefacts."""
+    from stages.simulate.scores import fine_mask_scores
+
+    s = fine_mask_scores(pipeline / "results", "id000")
+    print(s)
+    assert s["iou"] >= 0.7, s
+    assert s["area_ratio"] <= 2.0, s
+    # the clean neutral is the repaired baked neutral: outside the repaired texels it is the
+    # baked raw neutral, bit for bit
     from stages.imageio import read_image
 
-    coarse = read_image(pipeline / "results/masks/coarse.1001.png")[..., 0] >= 0.5
-    for expr in ("surprise", "smile"):
-        truth = read_image(pipeline / f"results/scans/id000/truth/{expr}/albedo.1001.exr")
-        raw = read_image(pipeline / f"results/scans/id000/truth/{expr}/raw_albedo.1001.exr")
-        cleaned = read_image(pipeline / f"results/textures_clean/id000/{expr}/albedo.1001.exr")
-        baked = read_image(pipeline / f"results/textures/id000/{expr}/albedo.1001.exr")
-        cover = (
-            read_image(pipeline / f"results/textures/id000/{expr}/coverage.1001.png")[..., 0] > 0.5
-        )
-        region = coarse & cover
+    report = (pipeline / "results/textures_clean/id000/neutral/repair.json").read_text()
+    assert '"edit layer"' in report
+    raw = read_image(pipeline / "results/textures/id000/neutral/albedo.1001.exr")
+    clean = read_image(pipeline / "results/textures_clean/id000/neutral/albedo.1001.exr")
+    edit = read_image(pipeline / "results/textures/id000/neutral/edit.1001.png")[..., 0]
+    same = edit < 0.5
+    np.testing.assert_array_equal(raw[same], clean[same])
+    assert np.abs(raw[~same] - clean[~same]).mean() > 0.02
 
-        def psnr(a, truth=truth, region=region):
-            return 10 * np.log10(1.0 / np.mean((a[region] - truth[region]) ** 2))
 
-        print(
-            f"{expr}: PSNR raw(model UV) {psnr(raw):.1f} baked {psnr(baked):.1f} cleaned {psnr(cleaned):.1f} dB"
-        )
-        # registration + baking + cleanup recover the artefact-free expression texture
-        assert psnr(cleaned) > psnr(baked) + 3, expr
-        assert psnr(cleaned) > 30, expr
-        assert psnr(raw) < psnr(cleaned)
+def test_wrinkles_survive_cleanup(pipeline):
+    """Cleanup keeps the expression's wrinkles: what baking delivered is still there after it."""
+    from stages.simulate.scores import wrinkle_corr
+
+    for e in EXPRESSIONS:
+        baked = wrinkle_corr(pipeline / "results", "id000", e, "baked")
+        cleaned = wrinkle_corr(pipeline / "results", "id000", e, "cleaned")
+        print(f"{e}: corr with the true wrinkles, baked {baked:.3f}, cleaned {cleaned:.3f}")
+        assert baked >= 0.8, e
+        assert cleaned >= max(baked - 0.03, 0.8), e  # a mask that swallowed the face: 0.01-0.10
+
+
+def test_wrinkle_maps_hold_each_expressions_wrinkles(pipeline):
+    import json
+
+    from stages.simulate.scores import wrinkle_energy, wrinkle_map_corr
+
+    results = pipeline / "results"
+    manifest = json.loads((results / "wrinkles/id000/manifest.json").read_text())
+    temperature = manifest["temperature"]
+    scores = wrinkle_map_corr(results, "id000", EXPRESSIONS, temperature)
+    print(scores)
+    for e in EXPRESSIONS:
+        assert scores[e]["texels"] > 500 and scores[e]["corr"] >= 0.7, (e, scores[e])
+    # eye closure wrinkles: at least 0.3x the median energy of the other expressions
+    energy = {e: wrinkle_energy(results, "id000", e) for e in EXPRESSIONS}
+    sim = json.loads((results / "scans/id000/manifest.json").read_text())["wrinkle_energy_mm"]
+    assert set(sim) == set(EXPRESSIONS)
+    print(energy, sim)
+    assert energy["blink"] >= 0.3 * np.median([energy["surprise"], energy["frown"]])
+
+
+def test_render_shards_blend_the_wrinkles_only_where_the_face_compresses(pipeline):
+    import pandas as pd
+
+    from stages.simulate.scores import render_difference
+
+    full = pipeline / "results/renders/full/1-of-1"
+    base = pipeline / "results/renders/base/1-of-1"
+    rows = render_difference(full, base)
+    meta = pd.read_csv(base / "metadata.csv")
+    kinds = list(meta["expression_kind"])
+    comp = [
+        float(np.load(base / f"{r['image'][:-4]}_weights.npz")["compression"].max()) for r in rows
+    ]
+    print(list(zip(kinds, comp, [(r["mean"], r["p99"]) for r in rows], strict=True)))
+    neutral = [r for r, k in zip(rows, kinds, strict=True) if k == "neutral"]
+    pressed = [r for r, c in zip(rows, comp, strict=True) if c > 0.5]
+    assert neutral and pressed, (kinds, comp)
+    assert all(r["p99"] <= 1.0 for r in neutral), neutral
+    assert all(r["mean"] > 0.05 for r in pressed), pressed  # equal renders give exactly 0
+
+
+def test_showcase_renders_show_the_folds(pipeline, tmp_path):
+    """Frontal 256 px renders of the DAG's maps: folds where the face compresses, else nothing."""
+    import yaml
+
+    from stages.render.showcase import render_showcase
+    from stages.simulate import DEFAULT_POSED_EXPRESSIONS
+
+    cfg = yaml.safe_load((pipeline / "config/config.yaml").read_text())
+    out = render_showcase(
+        pipeline / "results/model/face_model.npz",
+        pipeline / "results/renders/texture_pool.json",
+        tmp_path / "showcase.png",
+        identity="id000",
+        expressions={"surprise": DEFAULT_POSED_EXPRESSIONS["surprise"], "rest": {}},
+        size=256,
+        samples=8,
+        config={"tension": cfg["tension"], "threads": 2},
+        root=pipeline,
+        progress=lambda *_: None,
+    )
+    print(out["stats"])
+    assert out["stats"]["surprise"]["p99"] >= 10.0, out["stats"]
+    assert out["stats"]["rest"]["p99"] <= 1.0, out["stats"]
 
 
 @pytest.fixture(scope="module")

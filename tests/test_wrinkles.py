@@ -54,8 +54,8 @@ def ident(demo_model, tmp_path_factory):
         for s in SCANS + UNSEEN
     }  # fmt: skip
     neutral = (
-        read_image(d / "neutral" / f"clean_albedo.{tile}.exr"),
-        read_image(d / "neutral" / f"clean_displacement.{tile}.exr"),
+        read_image(d / "truth" / "neutral" / f"albedo.{tile}.exr"),
+        read_image(d / "truth" / "neutral" / f"displacement.{tile}.exr"),
     )
     verts = {s: truth[s]["vertices"] for s in truth}
     maps = tension_maps(demo_model, verts["neutral"], {s: verts[s] for s in SCANS + UNSEEN},
@@ -222,17 +222,19 @@ def files(ident, demo_model, tmp_path_factory):
     tmaps = tension_map_paths(out / "tension_maps", SCANS, tiles)
     run_tension_maps(
         demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS}, tmaps,
-        tension_params=PARAMS.as_dict(), reference_texture=ident["dir"] / "neutral" /
-        f"clean_albedo.{tiles[0]}.exr", **QUIET,
+        tension_params=PARAMS.as_dict(), reference_texture=ident["dir"] / "truth" /
+        "neutral" / f"albedo.{tiles[0]}.exr", **QUIET,
     )  # fmt: skip
     truth = {s: load_truth(ident["dir"], s)["paths"] for s in SCANS}
     kw = {
         "tension_maps": tmaps,
         "expr_albedo": {s: truth[s]["albedo"] for s in SCANS},
         "expr_displacement": {s: truth[s]["displacement"] for s in SCANS},
-        "neutral_albedo": {t: ident["dir"] / "neutral" / f"clean_albedo.{t}.exr" for t in tiles},
+        "neutral_albedo": {
+            t: ident["dir"] / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles
+        },
         "neutral_displacement": {
-            t: ident["dir"] / "neutral" / f"clean_displacement.{t}.exr" for t in tiles
+            t: ident["dir"] / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles
         },
         "temperature": TEMPERATURE,
         "tension_params": PARAMS.as_dict(),

@@ -9,6 +9,8 @@ Public API
 ----------
 - :class:`CleanParams` (``from_dict``, ``as_dict``).
 - Arrays: :func:`coarse_mask`, :func:`fine_mask`, :func:`clean_textures`, :func:`keep_weight`.
+- The clean neutral from the baked neutral and the artist's edit layer: :func:`repair_tile`,
+  :func:`run_repair_neutral` (:mod:`stages.clean.repair`).
 - Files (Snakemake rules): :func:`run_coarse_mask`, :func:`run_fine_mask`,
   :func:`run_clean_textures`; :func:`tile_paths`, :func:`read_mask`.
 """
@@ -24,6 +26,7 @@ from .core import (
     keep_weight,
 )
 from .params import CleanParams
+from .repair import repair_tile, run_repair_neutral
 from .run import read_mask, run_clean_textures, run_coarse_mask, run_fine_mask, tile_paths
 
 __all__ = [
@@ -35,6 +38,8 @@ __all__ = [
     "fine_mask",
     "keep_weight",
     "read_mask",
+    "repair_tile",
+    "run_repair_neutral",
     "run_clean_textures",
     "run_coarse_mask",
     "run_fine_mask",

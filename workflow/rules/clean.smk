@@ -87,5 +87,37 @@ rule clean_textures:
         runtime=runtime_request(5, 0.5),
     group:
         "wrinkles"
+    wildcard_constraints:
+        expression=POSED_NAME,
     script:
         "../scripts/clean_textures.py"
+
+
+rule repair_neutral:
+    input:
+        albedo=per_tile("results/textures/{identity}/neutral/albedo.{tile}.exr"),
+        displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
+        edit=per_tile("results/textures/{identity}/neutral/edit.{tile}.png"),
+        coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
+        override_albedo=neutral_override("albedo"),
+        override_displacement=neutral_override("displacement"),
+        code=stage_modules("clean", "imageio"),
+    output:
+        albedo=per_tile("results/textures_clean/{identity}/neutral/albedo.{tile}.exr"),
+        displacement=per_tile("results/textures_clean/{identity}/neutral/displacement.{tile}.exr"),
+        report="results/textures_clean/{identity}/neutral/repair.json",
+        preview="results/textures_clean/{identity}/neutral/preview.png",
+    log:
+        "logs/repair_neutral/{identity}.log",
+    benchmark:
+        "benchmarks/repair_neutral/{identity}.tsv"
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=mem_request(400, 100),
+        runtime=runtime_request(5, 0.5),
+    group:
+        "wrinkles"
+    script:
+        "../scripts/repair_neutral.py"

@@ -13,6 +13,7 @@ from stages.config import (  # noqa: E402
     identity_table,
     model_expression_names,
     posed_expressions,
+    showcase_settings,
     skin_tiles,
 )
 
@@ -20,6 +21,10 @@ validate(config, schema="../schemas/config.schema.yaml", set_default=True)
 check_config(config)
 
 STAGES = os.path.join(workflow.basedir, "stages")
+
+
+#: A posed expression's name: any scan name but the neutral's.
+POSED_NAME = r"(?!neutral$)[A-Za-z0-9][A-Za-z0-9_\-]*"
 
 
 wildcard_constraints:
@@ -104,26 +109,47 @@ def neutral_registration(wildcards):
     return f"results/registered/{wildcards.identity}/neutral.npz"
 
 
+CLEAN_ROOT = "results/textures_clean"
+
+
+def clean_neutral_files(identity, kind):
+    """The identity's clean neutral textures (rule repair_neutral), one per skin tile."""
+    return [f"{CLEAN_ROOT}/{identity}/neutral/{kind}.{tile}.exr" for tile in TILES]
+
+
 def clean_neutral(kind):
-    """Input function: the identity's artist-clean neutral textures (one per skin tile)."""
+    """Input function: the identity's clean neutral textures (one per skin tile)."""
 
     def inputs(wildcards):
-        if SIMULATED:
-            return [f"results/scans/{wildcards.identity}"]
-        return [
-            os.path.join(SCAN_ROOT, wildcards.identity, "neutral", f"clean_{kind}.{tile}.exr")
-            for tile in TILES
-        ]
+        return clean_neutral_files(wildcards.identity, kind)
 
     return inputs
 
 
 def clean_neutral_paths(wildcards, kind):
     """Per-tile paths of the clean neutral textures (for params)."""
-    return {
-        tile: os.path.join(SCAN_ROOT, wildcards.identity, "neutral", f"clean_{kind}.{tile}.exr")
-        for tile in TILES
-    }
+    return dict(zip(TILES, clean_neutral_files(wildcards.identity, kind), strict=True))
+
+
+def neutral_override(kind):
+    """Input function: a clean neutral supplied with a real library, if it has one (else none).
+
+    ``<scans>/<identity>/neutral/clean_{albedo,displacement}.<tile>.exr``; both kinds or none.
+    """
+
+    def inputs(wildcards):
+        if SIMULATED:
+            return []
+        folder = os.path.join(SCAN_ROOT, wildcards.identity, "neutral")
+        files = {
+            k: [os.path.join(folder, f"clean_{k}.{tile}.exr") for tile in TILES]
+            for k in ("albedo", "displacement")
+        }
+        if not any(os.path.exists(p) for paths in files.values() for p in paths):
+            return []
+        return files[kind]  # partly present: the missing ones fail as missing inputs
+
+    return inputs
 
 
 def clean_albedo_paths(wildcards):
@@ -185,13 +211,7 @@ def identity_expressions(wildcards):
 
 def candidate_neutrals(wildcards):
     """Clean neutral albedos of the graft candidates (the identities with wrinkle maps)."""
-    if SIMULATED:
-        return [f"results/scans/{i}" for i in EXPRESSION_IDENTITIES]
-    return [
-        os.path.join(SCAN_ROOT, i, "neutral", f"clean_albedo.{tile}.exr")
-        for i in EXPRESSION_IDENTITIES
-        for tile in TILES
-    ]
+    return [p for i in EXPRESSION_IDENTITIES for p in clean_neutral_files(i, "albedo")]
 
 
 def graft_source(wildcards):
@@ -205,8 +225,8 @@ def graft_source(wildcards):
 def graft_inputs(wildcards):
     source = graft_source(wildcards)
     maps = [f"results/wrinkles/{source}/{m}.{tile}.exr" for m in MAP_NAMES for tile in TILES]
-    return maps + [f"results/wrinkles/{source}/manifest.json"] + clean_neutral("albedo")(
-        type("W", (), {"identity": source})
+    return maps + [f"results/wrinkles/{source}/manifest.json"] + clean_neutral_files(
+        source, "albedo"
     )
 
 
@@ -224,8 +244,8 @@ def render_pool_files():
     """Every textured identity's clean neutral and wrinkle maps (the render pool)."""
     files = []
     for identity in IDENTITIES:
-        files += clean_neutral("albedo")(type("W", (), {"identity": identity}))
-        files += clean_neutral("displacement")(type("W", (), {"identity": identity}))
+        files += clean_neutral_files(identity, "albedo")
+        files += clean_neutral_files(identity, "displacement")
         files += [f"results/wrinkles/{identity}/{m}.{tile}.exr" for m in MAP_NAMES for tile in TILES]
     return sorted(set(files))
 
@@ -240,10 +260,14 @@ def render_textures(wildcards):
     return "results/renders/texture_pool.json"
 
 
+SHOWCASE_IDENTITY, SHOWCASE_POSED = showcase_settings(config, EXPRESSION_IDENTITIES)
+
+
 def render_outputs():
     if not (config["render_shards"]["enabled"] and EXPRESSION_IDENTITIES):
         return []
-    return gather.render("results/renders/full/{scatteritem}")
+    showcase = ["results/report/showcase.png"] if SHOWCASE_IDENTITY else []
+    return gather.render("results/renders/full/{scatteritem}") + showcase
 
 
 def scan_outputs():

@@ -10,7 +10,7 @@ rule list_render_pool:
         "benchmarks/list_render_pool/pool.tsv"
     params:
         identities=IDENTITIES,
-        scan_root=SCAN_ROOT,
+        clean_root=CLEAN_ROOT,
         tiles=TILES,
     conda:
         "../../environment.yml"

@@ -11,6 +11,7 @@ rule register_scan:
         albedo=per_tile("results/textures/{identity}/{expression}/albedo.{tile}.exr"),
         displacement=per_tile("results/textures/{identity}/{expression}/displacement.{tile}.exr"),
         coverage=per_tile("results/textures/{identity}/{expression}/coverage.{tile}.png"),
+        edit=per_tile("results/textures/{identity}/{expression}/edit.{tile}.png"),
     log:
         "logs/register_scan/{identity}/{expression}.log",
     benchmark:

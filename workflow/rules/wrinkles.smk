@@ -80,7 +80,7 @@ checkpoint select_graft_source:
     params:
         target_albedo=clean_albedo_paths,
         candidates=EXPRESSION_IDENTITIES,
-        scan_root=SCAN_ROOT,
+        clean_root=CLEAN_ROOT,
         tiles=TILES,
         k=config["graft"]["k"],
         seed=config["seed"],
@@ -113,7 +113,7 @@ rule graft_wrinkles:
     benchmark:
         "benchmarks/graft_wrinkles/{identity}.tsv"
     params:
-        scan_root=SCAN_ROOT,
+        clean_root=CLEAN_ROOT,
         tiles=TILES,
     conda:
         "../../environment.yml"

@@ -132,7 +132,7 @@ properties:
       expressions:
         type: array
         items: {type: string}
-        default: [surprise, smile, frown, squint, blink]
+        default: [surprise, smile, frown, squint, blink, wink_L]
         description: >
           Posed expressions of the expression identities: names from the simulator's defaults
           (surprise, smile, frown, squint, blink, wink_L, wink_R, disgust, pucker, mouth_open)
@@ -155,6 +155,15 @@ properties:
         description: >
           Texels per UDIM tile edge of every simulated texture (a power of two; 4096 for
           production-like data).
+      scan_texture_scale:
+        type: integer
+        minimum: 1
+        maximum: 4
+        default: 2
+        description: >
+          The simulated raw scans' own textures have this many times texture_size texels per
+          edge, as a scanner's photographs are finer than the baked texture (1 for 4096 px
+          libraries on a small machine: the scan textures are then 4096 px too).
       mesh_format:
         type: string
         enum: [obj, ply]
@@ -309,6 +318,38 @@ properties:
         description: >
           base uses the neutral textures only; albedo_only and displacement_only blend one of
           the wrinkle maps by the image's tension; full blends both (the paper's method).
+  showcase:
+    type: object
+    description: >
+      The showcase figure (results/report/showcase.png): one identity with wrinkle maps in
+      posed expressions, rendered without (base) and with (full) its wrinkles, frontal, framed
+      on the eyes and forehead.
+    additionalProperties: false
+    default: {}
+    properties:
+      enabled:
+        type: boolean
+        default: true
+        description: Render the figure as part of `all` (needs render_shards.enabled).
+      identity:
+        type: [string, "null"]
+        default: null
+        description: The identity shown; null takes the first one with expression scans.
+      expressions:
+        type: array
+        items: {type: string}
+        default: [blink, squint, frown, surprise]
+        description: Posed expressions (simulator names, or from scans.posed), left to right.
+      size:
+        type: integer
+        minimum: 64
+        default: 256
+        description: Height in pixels of every crop.
+      samples:
+        type: integer
+        minimum: 1
+        default: 16
+        description: Cycles samples per render.
   render:
     type: object
     default: {}

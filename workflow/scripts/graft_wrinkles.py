@@ -13,15 +13,13 @@ from stages.wrinkles import wrinkle_map_paths  # noqa: E402
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0]) as progress:
     tiles = list(sm.params.tiles)
-    root = sm.params.scan_root
+    root = sm.params.clean_root
     with open(sm.input.selection) as fh:
         source = json.load(fh)["source"]
 
     def neutral(identity):
         return {
-            kind: {
-                t: os.path.join(root, identity, "neutral", f"clean_{kind}.{t}.exr") for t in tiles
-            }
+            kind: {t: os.path.join(root, identity, "neutral", f"{kind}.{t}.exr") for t in tiles}
             for kind in ("albedo", "displacement")
         }
 

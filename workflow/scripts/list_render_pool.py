@@ -13,7 +13,7 @@ with stage_run(sm.log[0]) as progress:
     write_pool(
         sm.output[0],
         list(sm.params.identities),
-        sm.params.scan_root,
+        sm.params.clean_root,
         list(sm.params.tiles),
         progress=progress,
     )

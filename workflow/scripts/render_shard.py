@@ -13,7 +13,7 @@ sm = snakemake  # noqa: F821
 with stage_run(sm.log[0]) as progress:
     item = sm.wildcards.scatteritem  # "3-of-8"
     index, count = (int(x) for x in item.split("-of-"))
-    textures = texture_pool(sm.params.identities, sm.params.scan_root, list(sm.params.tiles))
+    textures = texture_pool(sm.params.identities, sm.params.clean_root, list(sm.params.tiles))
     config = dict(sm.params.render)
     config.setdefault("tension", dict(sm.params.tension))
     config["threads"] = config.get("threads") or sm.threads

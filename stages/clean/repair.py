@@ -1,0 +1,219 @@
+"""The artist-clean neutral: made from the pipeline's own baked neutral, as a studio makes it.
+
+An artist cleans the neutral scan *after* it is baked into the model's UV layout: hair,
+stubble, sensor speckle and specular highlights are painted over, and nothing else changes.
+The clean neutral and the baked raw neutral therefore come out of the same baking and differ
+only where the artist painted, which is what the fine mask (MOG2 background subtraction)
+compares. Two ways in:
+
+* **Edit layer.** The scan folder holds ``edit_mask.<ext>`` in the scan's own atlas (what the
+  artist marked); registration bakes it with the textures (``edit.<tile>.png``) and
+  :func:`repair_tile` fills the marked texels of the baked neutral by inpainting.
+* **Override.** A library may supply ``<scans>/<id>/neutral/clean_albedo.<tile>.exr`` and
+  ``clean_displacement.<tile>.exr``, made by an artist from ``results/textures/<id>/neutral/``
+  after a first run; they are checked and used as they are.
+
+Without either, the baked neutral is used unrepaired (the fine mask is then empty).
+
+Inpainting is OpenCV's Navier-Stokes method (Bertalmio et al. 2001) per channel on float32
+data (its Telea method overshoots on float input); it fills each marked region from its border
+inward, so a repaired texel takes the smooth skin around it (a painted-over artefact loses its
+pores, which an artist's clone brush would keep; the fill keeps no trace of the artefact).
+"""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from stages.errors import InputError
+from stages.imageio import BackgroundWriter, image_info, read_image, write_preview_png
+from stages.io import write_text
+
+from .run import _overlay, _small, read_mask, tile_paths
+
+__all__ = ["edit_region", "repair_tile", "run_repair_neutral", "EDIT_THRESHOLD"]
+
+#: A baked texel is marked for repair when its edit-layer value is at least this (bilinear
+#: baking of a binary layer: 0.5 is the half-texel border).
+EDIT_THRESHOLD = 0.5
+#: Inpainting neighbourhood radius (texels).
+INPAINT_RADIUS = 3
+
+
+def edit_region(edit: np.ndarray, coverage: np.ndarray | None = None) -> np.ndarray:
+    """Texels to repair: ``edit >= EDIT_THRESHOLD`` (and covered), (S, S) bool."""
+    region = np.asarray(edit, np.float32) >= EDIT_THRESHOLD
+    if coverage is not None:
+        region &= np.asarray(coverage, bool)
+    return region
+
+
+def _inpaint(channel: np.ndarray, mask8: np.ndarray, radius: int) -> np.ndarray:
+    return cv2.inpaint(np.ascontiguousarray(channel, np.float32), mask8, radius, cv2.INPAINT_NS)
+
+
+def repair_tile(
+    albedo: np.ndarray,
+    displacement: np.ndarray,
+    region: np.ndarray,
+    radius: int = INPAINT_RADIUS,
+):
+    """Fill the ``region`` texels of one baked tile from their surroundings.
+
+    Parameters
+    ----------
+    albedo : (S, S, 3) float
+    displacement : (S, S) or (S, S, 1) float
+    region : (S, S) bool
+        Texels to repair.
+    radius : int
+        Inpainting radius in texels.
+
+    Returns
+    -------
+    albedo : (S, S, 3) float32
+    displacement : (S, S) float32
+        Equal to the inputs outside ``region``, bit for bit.
+    """
+    albedo = np.asarray(albedo, np.float32)
+    d = np.asarray(displacement, np.float32)
+    d = d[..., 0] if d.ndim == 3 else d
+    region = np.asarray(region, bool)
+    if albedo.shape[:2] != region.shape or d.shape != region.shape or albedo.shape[2:] != (3,):
+        raise ValueError(
+            f"repair_tile: albedo {albedo.shape}, displacement {d.shape} and region "
+            f"{region.shape} must be (S, S, 3), (S, S) and (S, S)"
+        )
+    out_a, out_d = albedo.copy(), d.copy()
+    if not region.any():
+        return out_a, out_d
+    rows, cols = np.flatnonzero(region.any(1)), np.flatnonzero(region.any(0))
+    m = 2 * int(radius) + 2  # the fill reads this far around the region
+    box = np.s_[
+        max(rows[0] - m, 0) : rows[-1] + m + 1,
+        max(cols[0] - m, 0) : cols[-1] + m + 1,
+    ]
+    mask8 = region[box].astype(np.uint8)
+    inside = region[box]
+    for c in range(3):
+        filled = _inpaint(albedo[box][..., c], mask8, radius)
+        out_a[box][..., c][inside] = filled[inside]
+    out_d[box][inside] = _inpaint(d[box], mask8, radius)[inside]
+    return out_a, out_d
+
+
+def _check_override(path, size: int, channels: int, what: str) -> np.ndarray:
+    h, w, c = image_info(path)
+    if (h, w) != (size, size):
+        raise InputError(
+            f"{what} is {w}x{h} but the baked neutral is {size}x{size}: make it from "
+            "results/textures/<identity>/neutral/ at the configured scans.texture_size",
+            path,
+        )
+    img = read_image(path)
+    if img.shape[2] < channels:
+        raise InputError(f"{what} needs {channels} channel(s), found {img.shape[2]}", path)
+    img = img[..., :channels]
+    if not np.isfinite(img).all():
+        raise InputError(f"{what} holds NaN or infinite values", path)
+    return np.ascontiguousarray(img, np.float32)
+
+
+def run_repair_neutral(
+    albedo,
+    displacement,
+    edit,
+    coverage,
+    out_albedo,
+    out_displacement,
+    out_report,
+    *,
+    preview_png=None,
+    override_albedo=None,
+    override_displacement=None,
+    preview_size: int = 512,
+    progress=print,
+) -> dict:
+    """Write an identity's clean neutral textures, per tile.
+
+    Parameters
+    ----------
+    albedo, displacement, edit, coverage : tile -> path spec
+        The baked neutral: ``results/textures/<id>/neutral/{albedo,displacement}.<tile>.exr``,
+        ``edit.<tile>.png`` and ``coverage.<tile>.png``.
+    out_albedo, out_displacement : tile -> path spec
+        ``results/textures_clean/<id>/neutral/{albedo,displacement}.<tile>.exr``.
+    out_report : path
+        JSON: the source (``edit layer``, ``override`` or ``none``) and repaired texels per tile.
+    preview_png : path, optional
+        Rows per tile: baked | repaired region in red | clean.
+    override_albedo, override_displacement : tile -> path spec, optional
+        An artist-clean neutral supplied with the library; used instead of the repair.
+    preview_size : int
+    progress : callable
+
+    Returns
+    -------
+    dict
+        The report.
+    """
+    ba = tile_paths(albedo, "baked neutral albedo")
+    tiles = list(ba)
+    bd = tile_paths(displacement, "baked neutral displacement", tiles)
+    ed = tile_paths(edit, "baked edit layer", tiles)
+    cv = tile_paths(coverage, "neutral coverage", tiles)
+    oa = tile_paths(out_albedo, "clean neutral albedo outputs", tiles)
+    od = tile_paths(out_displacement, "clean neutral displacement outputs", tiles)
+    if (override_albedo is None) != (override_displacement is None):
+        raise InputError("a clean neutral override needs both clean_albedo and clean_displacement")
+    over_a = over_d = None
+    if override_albedo is not None:
+        over_a = tile_paths(override_albedo, "clean albedo override", tiles)
+        over_d = tile_paths(override_displacement, "clean displacement override", tiles)
+    size = image_info(ba[tiles[0]])[0]
+    report = {"source": None, "tiles": {}}
+    rows = []
+    with BackgroundWriter(pending=1) as writer:
+        for t in tiles:
+            raw_a = read_image(ba[t], channels=3, size=size)
+            raw_d = read_image(bd[t], channels=1, size=size)[..., 0]
+            if over_a is not None:
+                clean_a = _check_override(over_a[t], size, 3, "clean albedo override")
+                clean_d = _check_override(over_d[t], size, 1, "clean displacement override")[..., 0]
+                region = np.zeros((size, size), bool)
+                report["source"] = "override"
+            else:
+                cov = read_mask(cv[t], size) > 0.5
+                region = edit_region(read_mask(ed[t], size), cov)
+                clean_a, clean_d = repair_tile(raw_a, raw_d, region)
+                report["source"] = "edit layer" if region.any() or report["source"] else "none"
+            changed = int(region.sum())
+            report["tiles"][str(t)] = {"repaired_texels": changed}
+            writer.write(oa[t], clean_a)
+            writer.write(od[t], clean_d, dtype="float")
+            progress(
+                f"clean neutral tile {t}: {report['source']}, {changed} texels repaired "
+                f"({changed / float(size * size):.3%} of the tile) -> {oa[t]}, {od[t]}"
+            )
+            if preview_png is not None:
+                s = preview_size
+                raw_s = _small(raw_a, s)
+                rows.append(
+                    np.concatenate(
+                        [raw_s, _overlay(raw_s, _small(region.astype(np.float32), s)[..., 0]),
+                         _small(clean_a, s)], 1,
+                    )
+                )  # fmt: skip
+            del raw_a, raw_d, clean_a, clean_d
+    if report["source"] == "none":
+        progress(
+            "clean neutral: no edit layer marks and no clean_albedo/clean_displacement override; "
+            "the baked neutral is used unrepaired (the fine mask will be empty)"
+        )
+    if preview_png is not None:
+        write_preview_png(preview_png, np.concatenate(rows, 0))
+    write_text(out_report, json.dumps(report, indent=2, sort_keys=True) + "\n")
+    return report
