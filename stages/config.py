@@ -101,14 +101,15 @@ def showcase_settings(config: dict, expression_identities) -> tuple:
     """``(identity, {name: {shape: weight}})`` of the showcase figure, checked.
 
     ``(None, {})`` when the figure is off (``showcase.enabled`` or ``render_shards.enabled``
-    false). The identity defaults to the first of ``expression_identities`` (None when there is none);
-    the expressions are simulator names or ``scans.posed`` entries.
+    false) or no identity has expression scans. The identity defaults to the first of
+    ``expression_identities``; the expressions are simulator names or ``scans.posed``
+    entries, whose shapes the model must have.
     """
     from stages.simulate import DEFAULT_POSED_EXPRESSIONS
 
     show = config["showcase"]
-    if not (show["enabled"] and config["render_shards"]["enabled"]):
-        return None, {}
+    if not (show["enabled"] and config["render_shards"]["enabled"] and expression_identities):
+        return None, {}  # no figure (nothing to show without wrinkle maps from scans)
     posed = {**DEFAULT_POSED_EXPRESSIONS, **config["scans"].get("posed", {})}
     unknown = [e for e in show["expressions"] if e not in posed]
     if unknown:
@@ -126,7 +127,7 @@ def showcase_settings(config: dict, expression_identities) -> tuple:
             )
     identity = show["identity"]
     if identity is None:
-        identity = expression_identities[0] if expression_identities else None
+        identity = expression_identities[0]
     elif identity not in expression_identities:
         raise InputError(
             f"config showcase.identity {identity!r} has no wrinkle maps from scans; "

@@ -213,7 +213,7 @@ class Ctx:
         import yaml
         from snakemake.utils import validate
 
-        from stages.config import check_config, identity_table
+        from stages.config import check_config, identity_table, showcase_settings
         from tests.conftest import ROOT
 
         cfg = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
@@ -223,7 +223,8 @@ class Ctx:
 
         def call():
             check_config(cfg)
-            identity_table(cfg)
+            rows = identity_table(cfg)
+            showcase_settings(cfg, [r["identity"] for r in rows if r["expressions"]])
 
         return call, []
 
@@ -439,6 +440,16 @@ def _config_unknown_expression(c):
     return (*c.config(scans={"expressions": ["smile", "smirk"]}), "smirk")
 
 
+def _config_unknown_showcase_expression(c):
+    return (*c.config(showcase={"expressions": ["blink", "yawn"]}), "showcase.expressions")
+
+
+def _config_showcase_shape_missing(c):
+    shapes = ["eyeBlink_L", "eyeBlink_R", "mouthSmile_L", "mouthSmile_R"]
+    return (*c.config(model={"expressions": shapes}, scans={"expressions": ["blink"]},
+                      showcase={"expressions": ["blink", "surprise"]}), "browInnerUp_L")  # fmt: skip
+
+
 def _config_duplicate_expression(c):
     return (*c.config(scans={"expressions": ["smile", "smile"]}), "smile")
 
@@ -533,6 +544,11 @@ CASES = [
          r"render pool texture does not exist", _pool_missing_map),
     Case("config-unknown-expression", "config", "scans.expressions names 'smirk'",
          r"(?i)unknown.*smirk|smirk.*unknown", _config_unknown_expression),
+    Case("config-showcase-unknown", "config", "showcase.expressions names 'yawn'",
+         r"showcase\.expressions: unknown expression 'yawn'", _config_unknown_showcase_expression),
+    Case("config-showcase-shape", "config", "showcase surprise needs shapes the model lacks",
+         r"showcase\.expressions: 'surprise' needs shape\(s\) browInnerUp_L",
+         _config_showcase_shape_missing),
     Case("config-duplicate-expression", "config", "scans.expressions lists smile twice",
          r"scans\.expressions lists 'smile' twice", _config_duplicate_expression),
     Case("config-unknown-shape", "config", "posed expression uses an unknown model shape",
