@@ -105,23 +105,6 @@ def repair_tile(
     return out_a, out_d
 
 
-def _check_override(path, size: int, channels: int, what: str) -> np.ndarray:
-    h, w, c = image_info(path)
-    if (h, w) != (size, size):
-        raise InputError(
-            f"{what} is {w}x{h} but the baked neutral is {size}x{size}: make it from "
-            "results/textures/<identity>/neutral/ at the configured scans.texture_size",
-            path,
-        )
-    img = read_image(path)
-    if img.shape[2] < channels:
-        raise InputError(f"{what} needs {channels} channel(s), found {img.shape[2]}", path)
-    img = img[..., :channels]
-    if not np.isfinite(img).all():
-        raise InputError(f"{what} holds NaN or infinite values", path)
-    return np.ascontiguousarray(img, np.float32)
-
-
 def run_repair_neutral(
     albedo,
     displacement,
@@ -181,8 +164,9 @@ def run_repair_neutral(
             raw_a = read_image(ba[t], channels=3, size=size)
             raw_d = read_image(bd[t], channels=1, size=size)[..., 0]
             if over_a is not None:
-                clean_a = _check_override(over_a[t], size, 3, "clean albedo override")
-                clean_d = _check_override(over_d[t], size, 1, "clean displacement override")[..., 0]
+                # the baked neutral's size and channels; read_image names the file otherwise
+                clean_a = read_image(over_a[t], channels=3, size=size)
+                clean_d = read_image(over_d[t], channels=1, size=size)[..., 0]
                 region = np.zeros((size, size), bool)
                 report["source"] = "override"
             else:

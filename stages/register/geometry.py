@@ -156,6 +156,11 @@ class SurfaceQuery:
             self.tris, len(self.vertices)
         )
 
+    def flip_normals(self) -> None:
+        """Turn the vertex and face normals around (a scan wound inwards)."""
+        self.vnormals = -self.vnormals
+        self.fnormals = -self.fnormals
+
     def query(self, points: np.ndarray, chunk: int = 131072, workers: int = -1) -> dict:
         """Closest surface point of every query point.
 

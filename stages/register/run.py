@@ -299,8 +299,7 @@ def register_scan(
     near = probe["distance"] / pose.scale < p["rigid_max_distance"] * diag
     flipped = bool(near.sum() > 16 and np.median(dots[near]) < 0)
     if flipped:
-        surface.vnormals = -surface.vnormals
-        surface.fnormals = -surface.fnormals
+        surface.flip_normals()
         progress("scan faces are wound inwards: normals flipped")
     _, pose, rinfo = fit_model(
         rigid_lin,
@@ -340,8 +339,7 @@ def register_scan(
         )
         surface = SurfaceQuery(measured, scan.tris)
         if flipped:
-            surface.vnormals = -surface.vnormals
-            surface.fnormals = -surface.fnormals
+            surface.flip_normals()
     landmarks = None if scan.landmarks is None else (model.landmarks, scan.landmarks)
     coeffs, pose, finfo = fit_model(
         lin,
@@ -432,8 +430,7 @@ def register_scan(
             bake_normals = vertex_normals(fit_vertices, skin_tris)
         surface_model = SurfaceQuery(pose.inverse_apply(scan.vertices), scan.tris)
         if flipped:
-            surface_model.vnormals = -surface_model.vnormals
-            surface_model.fnormals = -surface_model.fnormals
+            surface_model.flip_normals()
         for tile in model.skin_tiles:  # a handful of UDIM tiles
             textures[tile] = bake_tile(
                 bake_vertices,

@@ -186,17 +186,10 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
         landmarks = read_landmarks(lm_path)
         paths["landmarks"] = lm_path
     edit = None
-    edit_path = next(
-        (os.path.join(scan_dir, "edit_mask" + e) for e in TEXTURE_EXTENSIONS
-         if os.path.exists(os.path.join(scan_dir, "edit_mask" + e))),
-        None,
-    )  # fmt: skip
-    if edit_path is not None:
-        edit = _read_texture(edit_path, "edit mask", (1, 2, 3, 4))[..., 0]
-        if not np.isfinite(edit).all():
-            raise InputError("edit mask holds NaN or infinite values", edit_path)
-        edit = np.ascontiguousarray(np.clip(edit, 0.0, 1.0), dtype=np.float32)
-        paths["edit"] = edit_path
+    if any(os.path.exists(os.path.join(scan_dir, "edit_mask" + e)) for e in TEXTURE_EXTENSIONS):
+        paths["edit"] = find_file(scan_dir, "edit_mask")
+        edit = _read_texture(paths["edit"], "edit mask", (1, 2, 3, 4))[..., 0]
+        edit = np.ascontiguousarray(np.clip(edit, 0.0, 1.0))
     return Scan(
         vertices=np.asarray(v, dtype=np.float64),
         tris=tris,

@@ -26,7 +26,7 @@ from .artefacts import artefact_layers
 from .config import NEUTRAL, check_sim_config, rng
 from .fields import sample_bilinear, smooth_noise, tile_atlases, uv_tile, uv_to_pixel
 from .scan import apply_pose, build_geometry, random_pose
-from .skin import P_HAIR, P_PHASE, P_SCAN, sample_identity, tile_base
+from .skin import MASK_ZONES, P_HAIR, P_PHASE, P_SCAN, sample_identity, tile_base
 from .wrinkles import expression_textures, tile_wrinkles, vertex_fields
 
 FORMAT_VERSION = 2
@@ -309,7 +309,8 @@ def _simulate_into(
                 else:
                     na, nd = neutral_textures[tile]
                     wrinkle_d = disp - nd
-                    zone = (base.masks[..., 0] | base.masks[..., 1]) & atlas.covered
+                    zone = base.masks[..., [MASK_ZONES.index("hockey"), MASK_ZONES.index("neck")]]
+                    zone = zone.any(axis=-1) & atlas.covered
                     sq_sum += float(np.square(wrinkle_d[zone], dtype=np.float64).sum())
                     sq_n += int(zone.sum())
                     writer.write(os.path.join(tdir, f"wrinkle_displacement.{tile}.exr"), wrinkle_d)

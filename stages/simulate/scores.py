@@ -58,10 +58,7 @@ def _tiles(results) -> list[int]:
 
 
 def _clean_neutral(results, identity, kind, tile) -> str:
-    path = os.path.join(results, "textures_clean", identity, "neutral", f"{kind}.{tile}.exr")
-    if not os.path.exists(path):
-        path = os.path.join(results, "scans", identity, "neutral", f"clean_{kind}.{tile}.exr")
-    return path
+    return os.path.join(results, "textures_clean", identity, "neutral", f"{kind}.{tile}.exr")
 
 
 def fine_mask_scores(results, identity: str) -> dict:
