@@ -16,22 +16,35 @@ raw tension into the two blend weights used for wrinkles, following the paper's 
 
 Differences from the official Blender add-on
 --------------------------------------------
-The add-on by the paper's first author (github.com/chiragraman/mesh-tension), measured on the
-ICT-FaceKit mesh in bpy 5.0.1, computes the same raw t (to float32 precision) but differs in
-the weighting. :func:`weights_addon` reproduces these differences for users who compare:
+The add-on by the paper's first author (github.com/chiragraman/mesh-tension) computes the same
+raw t (its ``compute_tension``, from the float32 coordinates Blender stores) but weights it
+differently. :func:`weights_addon` reproduces its ``propagate_tension``, the merge and the
+final weighting of ``set_tension_groups_and_map``; ``tests/test_addon_parity.py`` runs the
+add-on's own code under bpy on the ICT-FaceKit mesh as the oracle (weights agree to float32
+rounding). The add-on:
 
-* values with ``|t| <= 1e-3`` are set to zero before anything else;
-* the bias is subtracted from compression and added to expansion: ``compression = t - b``,
-  ``expansion = b - t`` (an untensioned vertex gets expansion 0.5 at bias 0.5; in the paper's
-  ``t' = s t + b`` a positive bias favours compression instead);
-* the strength multiplies the weights after propagation, not the tension before it (so a
-  strength above 1 can push propagated values above the clipped 1 of step 2 before the final
-  clip, and the dilation picks the maximum of unscaled values);
-* its erosion lets zeros in one iteration late: ``-n`` iterations shrink the support by
-  ``n - 1`` rings instead of ``n``.
+* lets only vertices with ``|t| > 1e-3`` (as Python floats) enter propagation, kept
+  unclipped in two sets by sign (compressed ``t > 0``, stretched ``t < 0``); all others count
+  as 0;
+* propagates each set by its own iterations: ``n > 0`` grows the magnitude (maximum for
+  compression, minimum of the negative stretch values), ``n < 0`` shrinks it. Per iteration,
+  every vertex in the set takes the extreme of its value and those of its neighbours *in the
+  set*, and neighbours outside join the set with the extreme of 0 and those values. So the
+  first erosion iteration lowers values only from within the set, the zeros enter it only
+  from the second one, and ``-n`` iterations shrink the support by ``n - 1`` rings instead of
+  ``n``;
+* adds the two sets (``T = stretch + compression``, a vertex in both gets the sum), and only
+  then applies strength and bias: ``compression = clip(s T - b, 0, 1)``,
+  ``expansion = clip(b - s T, 0, 1)``. The bias is thus subtracted from compression and added
+  to expansion (an untensioned vertex gets expansion 0.5 at bias 0.5; in the paper's
+  ``t' = s t + b`` a positive bias favours compression instead), and no value is clipped
+  before the merge (on the ICT mesh, stretch goes below -1 at the inner mouth corners and on
+  a closing eyelid).
 
-The add-on takes 550-660 ms per frame on the 26,719-vertex ICT mesh (14 s with 2 propagation
-iterations); see ``tests/bench/bench_tension.py`` for this module's figures.
+The add-on's compute_tension takes about 0.2 s per frame on the 26,719-vertex ICT mesh and
+writing the vertex groups and colours another 0.25 s; propagation adds seconds (1.6 to 12 s
+for 2 iterations of stretch on single ICT expressions), as each neighbour's membership test
+scans the vertex-mask array. See ``tests/bench/bench_tension.py`` for this module's figures.
 """
 
 from __future__ import annotations
@@ -212,7 +225,8 @@ class TensionParams:
     strength : float
         s in ``t' = s * t + b``.
     bias : float
-        b in ``t' = s * t + b``: positive favours compression, negative expansion.
+        b in ``t' = s * t + b``: positive favours compression, negative expansion
+        (:func:`weights_addon` subtracts it from ``s * t`` instead, as the add-on does).
     expansion_iterations : int
         > 0 dilates expansion that many rings, < 0 erodes it, 0 leaves it.
     compression_iterations : int
@@ -401,18 +415,59 @@ def weights(t, edges, params: TensionParams | None = None, graph: VertexGraph | 
     return _split(t, edges, params, graph, _paper_block)
 
 
+#: The add-on's cut (``TENSION_PROPAGATION_THRESHOLD``): only ``|t| > 1e-3`` takes part.
+ADDON_THRESHOLD = 1e-3
+
+
+def _addon_propagate(graph, values, present, iterations, ufunc):
+    """The add-on's ``propagate_tension`` of one sign's values on a vertex-major block.
+
+    The add-on keeps a dict of the vertices taking part (``present``). Each iteration, every
+    vertex in the dict takes ``ufunc`` of its value and those of its neighbours in the dict;
+    a neighbour not yet in it joins with ``ufunc`` of 0 and those values. Absent vertices are
+    carried as the identity of ``ufunc`` (-inf for maximum, +inf for minimum), so one
+    iteration is one closed-neighbourhood ring of :class:`VertexGraph`.
+    """
+    if iterations == 0:
+        return np.where(present, values, 0).astype(values.dtype, copy=False)
+    absent = -np.inf if ufunc is np.maximum else np.inf
+    y = np.where(present, values, absent).astype(values.dtype, copy=False)
+    for _ in range(iterations):  # propagation iterations
+        ring = graph._rings(y, 1, ufunc)
+        joined = np.isinf(y)
+        joined &= np.isfinite(ring)  # newcomers: absent, with a neighbour in the dict
+        ufunc(ring, 0.0, out=ring, where=joined)
+        y = ring
+    y[np.isinf(y)] = 0.0
+    return y
+
+
+def _addon_cut(dtype) -> np.floating:
+    """The threshold in ``dtype``: ``|t| > cut`` exactly when ``float(|t|) > 1e-3``."""
+    cut = np.dtype(dtype).type(ADDON_THRESHOLD)
+    if float(cut) > ADDON_THRESHOLD:  # float32(1e-3) lies above 1e-3: take the one below
+        cut = np.nextafter(cut, cut.dtype.type(0))
+    return cut
+
+
 def _addon_block(t, params, graph):
-    t = np.where(np.abs(t) <= 1e-3, 0.0, t).astype(t.dtype, copy=False)
-
-    def propagate(x, n):
-        if n == 0:
-            return x
-        return graph.propagate_vertex_major(x, n if n > 0 else min(0, n + 1))
-
-    compression = propagate(_unit_clip(t - params.bias), params.compression_iterations)
-    expansion = propagate(_unit_clip(params.bias - t), params.expansion_iterations)
-    net = params.strength * (compression - expansion)
-    return _unit_clip(net), _unit_clip(np.negative(net, out=net), out=net)
+    # the add-on compares Python floats (float64); the cut in t's dtype gives the same answer
+    present = np.abs(t) > _addon_cut(t.dtype)
+    n_x, n_c = params.expansion_iterations, params.compression_iterations
+    if n_x or n_c:
+        # stretch holds negative values: positive iterations take the minimum (more stretch)
+        merged = _addon_propagate(
+            graph, t, present & (t < 0), abs(n_x), np.minimum if n_x > 0 else np.maximum
+        )
+        merged += _addon_propagate(  # vertices in both sets get the sum
+            graph, t, present & (t > 0), abs(n_c), np.maximum if n_c > 0 else np.minimum
+        )
+    else:
+        merged = np.where(present, t, 0).astype(t.dtype, copy=False)
+    merged *= params.strength
+    compression = _unit_clip(merged - params.bias)
+    expansion = _unit_clip(np.subtract(params.bias, merged, out=merged), out=merged)
+    return compression, expansion
 
 
 def weights_addon(t, edges, params: TensionParams | None = None, graph: VertexGraph | None = None):

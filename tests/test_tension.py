@@ -226,6 +226,66 @@ def test_addon_semantics_differ_as_documented():
     np.testing.assert_allclose(c_addon[1:8], 0.75)
 
 
+def test_addon_bias_comes_after_strength_and_merge():
+    e = path_graph(5)
+    t = np.array([0.2, 0.1, 0.0, -0.1, -0.4])
+    c, x = weights_addon(t, e, TensionParams(strength=2.0, bias=0.1))
+    np.testing.assert_allclose(c, [0.3, 0.1, 0, 0, 0], atol=1e-12)  # clip(2 t - 0.1)
+    np.testing.assert_allclose(x, [0, 0, 0.1, 0.3, 0.9], atol=1e-12)  # clip(0.1 - 2 t)
+    # nothing is clipped before the merge: stretch -1.5 plus dilated compression 0.6
+    e = path_graph(3)
+    t = np.array([0.6, -1.5, 0.0])
+    c, x = weights_addon(t, e, TensionParams(compression_iterations=1))
+    np.testing.assert_allclose(c, [0.6, 0, 0])
+    np.testing.assert_allclose(x, [0, 0.9, 0])
+    _, x_paper = weights(t, e, TensionParams(compression_iterations=1))
+    assert x_paper[1] == pytest.approx(0.4)  # the paper clips expansion to 1 first
+    c, x = weights_addon(t, e, TensionParams(strength=0.5, bias=-0.2))
+    np.testing.assert_allclose(c, [0.5, 0, 0.2])
+    np.testing.assert_allclose(x, [0, 0.55, 0])
+
+
+def test_addon_erosion_lowers_from_within_the_set_first():
+    e = path_graph(6)
+    t = np.array([0.0, 0.2, 0.5, 0.5, 0.8, 0.0])
+    # first iteration: the minimum over neighbours with |t| > 1e-3 only, the support stays
+    c, _ = weights_addon(t, e, TensionParams(compression_iterations=-1))
+    np.testing.assert_allclose(c, [0, 0.2, 0.2, 0.5, 0.5, 0])
+    # the vertices that joined with 0 in the first iteration erode the border in the second
+    c, _ = weights_addon(t, e, TensionParams(compression_iterations=-2))
+    np.testing.assert_allclose(c, [0, 0, 0.2, 0.2, 0, 0])
+    c_paper, _ = weights(t, e, TensionParams(compression_iterations=-1))
+    np.testing.assert_allclose(c_paper, [0, 0, 0.2, 0.5, 0, 0])
+    # the same for stretch, whose erosion takes the maximum of negative values
+    c, x = weights_addon(-t, e, TensionParams(expansion_iterations=-1))
+    np.testing.assert_allclose(x, [0, 0.2, 0.2, 0.5, 0.5, 0])
+    assert not c.any()
+    # dilation of stretch takes the minimum: the strongest stretch spreads
+    _, x = weights_addon(-t, e, TensionParams(expansion_iterations=1))
+    np.testing.assert_allclose(x, [0.2, 0.5, 0.5, 0.8, 0.8, 0.8])
+
+
+def test_addon_threshold_is_strict_as_in_python_floats():
+    e = path_graph(4)
+    t = np.array([1e-3, -1e-3, 1.0000001e-3, -1.0000001e-3])
+    c, x = weights_addon(t, e)
+    np.testing.assert_array_equal(c, [0, 0, 1.0000001e-3, 0])
+    np.testing.assert_array_equal(x, [0, 0, 0, 1.0000001e-3])
+    # float32 values are taken at their exact value: float32(1e-3) is just above 1e-3
+    below = np.nextafter(np.float32(1e-3), np.float32(0))
+    t32 = np.array([1e-3, -1e-3, below, -below], dtype=np.float32)
+    c, x = weights_addon(t32, e)
+    assert c.dtype == np.float32
+    np.testing.assert_array_equal(c, [np.float32(1e-3), 0, 0, 0])
+    np.testing.assert_array_equal(x, [0, np.float32(1e-3), 0, 0])
+    batch = np.stack([t, -t, np.zeros(4)])  # batched over frames like weights
+    c_b, x_b = weights_addon(batch, e, TensionParams(2.0, 0.1, 1, -1))
+    for k in range(3):
+        c_k, x_k = weights_addon(batch[k], e, TensionParams(2.0, 0.1, 1, -1))
+        np.testing.assert_array_equal(c_b[k], c_k)
+        np.testing.assert_array_equal(x_b[k], x_k)
+
+
 def test_tension_weights_equals_the_two_steps():
     from stages.tension import tension_weights
 

@@ -22,7 +22,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from stages.tension import TensionParams, VertexGraph, tension, weights  # noqa: E402
+from stages.tension import (  # noqa: E402
+    TensionParams,
+    VertexGraph,
+    tension,
+    weights,
+    weights_addon,
+)
 
 
 def loop_tension(rest, deformed, vertex_edges):
@@ -83,11 +89,15 @@ def main():
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         per = (t2 - t0) / args.frames * 1e6
+        t3 = time.perf_counter()
+        weights_addon(t, e, params, graph=graph)
+        addon_per = (time.perf_counter() - t3) / args.frames * 1e6
         print(
             f"{label}: tension {(t1 - t0) / args.frames * 1e6:.0f} us/frame, weights "
             f"{(t2 - t1) / args.frames * 1e6:.0f} us/frame, total {per:.0f} us/frame, "
             f"peak traced memory {peak / 2**20:.0f} MiB (frames array itself "
-            f"{frames.nbytes / 2**20:.0f} MiB)"
+            f"{frames.nbytes / 2**20:.0f} MiB); the add-on's weighting (weights_addon) "
+            f"{addon_per:.0f} us/frame"
         )
 
     rest = model.template.tolist()
