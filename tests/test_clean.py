@@ -236,7 +236,9 @@ def test_blend_weights_and_coverage_hole(demo_data):
     fine = fine_mask(d["clean_a"], d["clean_d"], n["raw_a"], n["raw_d"], c)
     cov = np.ones((SIZE, SIZE), bool)
     cov[100:130, 100:140] = False  # a hole the scan did not cover
-    a, disp = clean_textures(x["raw_a"], x["raw_d"], cov, d["clean_a"], d["clean_d"], c, fine, 2)
+    a, disp = clean_textures(
+        x["raw_a"], x["raw_d"], cov, d["clean_a"], d["clean_d"], c, fine, 2, fill="neutral"
+    )
     assert a.shape == (SIZE, SIZE, 3) and disp.shape == (SIZE, SIZE)
     replaced = fine | ~cov | (c == 0)
     np.testing.assert_allclose(a[replaced], d["clean_a"][replaced], atol=1e-6)
@@ -250,6 +252,81 @@ def test_blend_weights_and_coverage_hole(demo_data):
     # no seam: the hard-mask result differs from the soft one only in a thin band
     hard = keep_weight(c, fine, cov, 0)
     assert ((hard > 0) & (hard < 1)).sum() < ((w > 0) & (w < 1)).sum()
+
+
+def test_transfer_fill_keeps_a_fold_under_an_artefact():
+    """A fold that crosses an identity-stable artefact stays whole under the transfer fill.
+
+    Known answer: the expression is the neutral plus a sinusoidal fold field; an artefact (a
+    raised dark strand) sits at the same texels of both scans. Under the fine mask the
+    transfer fill must give back the clean neutral plus the fold (inpainted from around), the
+    neutral fill the clean neutral alone; outside the mask both equal the expression.
+    """
+    S = 128
+    yy, xx = np.mgrid[0:S, 0:S].astype(np.float32)
+    clean_d = 0.01 * np.sin(xx / 9.0) * np.cos(yy / 13.0)
+    clean_a = np.stack([0.5 + 0.1 * np.sin(xx / 7.0)] * 3, -1).astype(np.float32)
+    fold = (-0.02 * np.exp(-(((yy - 64) / 6.0) ** 2))).astype(np.float32)  # a horizontal fold
+    strand = (np.abs(xx - 64) <= 2) & (yy > 20) & (yy < 108)  # a vertical strand across it
+    raw_d = np.where(strand, clean_d + 0.05, clean_d).astype(np.float32)
+    raw_a = np.where(strand[..., None], 0.05, clean_a).astype(np.float32)
+    expr_d = np.where(strand, raw_d, clean_d + fold).astype(np.float32)
+    expr_a = np.where(strand[..., None], raw_a, clean_a * (1.0 + 2.0 * fold[..., None]))
+    coarse = np.ones((S, S), np.float32)
+    args = (expr_a, expr_d, None, clean_a, clean_d, coarse, strand)
+    a_t, d_t = clean_textures(*args, fill="transfer")
+    a_n, d_n = clean_textures(*args, fill="neutral")
+    inside = strand
+    err_t = np.abs(d_t - (clean_d + fold))[inside]
+    err_n = np.abs(d_n - (clean_d + fold))[inside]
+    # inside the mask the fold comes back (within a fifth of its depth at worst, at the
+    # fold's centre line where the membrane fill flattens the peak), where the neutral fill
+    # cuts it
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+    print(f"fold error under the mask: transfer rms {rms(err_t):.4f} max {err_t.max():.4f}, "
+          f"neutral rms {rms(err_n):.4f} max {err_n.max():.4f}")  # fmt: skip
+    assert err_t.max() < 0.2 * 0.02 and rms(err_t) < 0.2 * rms(err_n)
+    err_a = np.abs(a_t - clean_a * (1.0 + 2.0 * fold[..., None]))[inside]
+    assert err_a.max() < 0.2 * np.abs(2.0 * fold[..., None] * clean_a).max()
+    assert (d_t[inside] < raw_d[inside] - 0.04).all()  # no artefact texel survives
+    away = ~(cv_dilate(strand, 6))
+    np.testing.assert_array_equal(d_t[away], expr_d[away])
+    np.testing.assert_array_equal(a_t[away], expr_a[away])
+    with pytest.raises(ValueError, match="fill"):
+        clean_textures(*args, fill="median")
+
+
+def test_inpaint_region_is_the_harmonic_fill():
+    """Known answers: a linear ramp is filled exactly; a fill stays within its boundary."""
+    from stages.clean.core import inpaint_region
+
+    S = 64
+    yy, xx = np.mgrid[0:S, 0:S].astype(np.float32)
+    ramp = (0.3 * xx - 0.2 * yy + 1.0).astype(np.float32)
+    region = np.zeros((S, S), bool)
+    region[10:30, 20:25] = True  # a strand
+    region[40:60, 0:12] = True  # a blob on the tile edge (a free border there)
+    got = np.where(region, 99.0, ramp).astype(np.float32)
+    inpaint_region([got], region)
+    np.testing.assert_allclose(got[10:30, 20:25], ramp[10:30, 20:25], atol=1e-4)
+    np.testing.assert_array_equal(got[~region], ramp[~region])  # bit for bit outside
+    # a bump's fill lies between the boundary's extremes (maximum principle)
+    bump = np.cos(xx / 5.0).astype(np.float32)
+    got = bump.copy()
+    inpaint_region([got], region, base=[np.zeros_like(bump)])
+    ring = cv_dilate(region, 1) & ~region
+    assert got[region].min() >= bump[ring].min() - 1e-6
+    assert got[region].max() <= bump[ring].max() + 1e-6
+    full = np.ones((8, 8), bool)
+    untouched = np.arange(64, dtype=np.float32).reshape(8, 8)
+    inpaint_region([untouched], full)  # nothing around to fill from: left as it is
+    assert untouched[7, 7] == 63
+
+
+def cv_dilate(mask, r):
+    import cv2
+
+    return cv2.dilate(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
 
 
 # ------------------------------------------------------------------ files

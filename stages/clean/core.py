@@ -11,6 +11,8 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from stages.facemodel.surface import rasterize_vertex_values
 from stages.imageio import linear_to_srgb
@@ -24,6 +26,7 @@ __all__ = [
     "keep_weight",
     "feather_outward",
     "feather_centred",
+    "inpaint_region",
 ]
 
 
@@ -265,6 +268,84 @@ def fine_mask(
     return out
 
 
+def _laplace_system(region: np.ndarray):
+    """Sparse 5-point Laplace system of the ``region`` texels (the unknowns) of one box.
+
+    Returns the matrix (SPD: the region never touches the whole box), the unknowns' rows and
+    columns, and per direction the known neighbour of each unknown (or None where the
+    neighbour is also unknown or outside the box, which drops it: a free border).
+    """
+    ys, xs = np.nonzero(region)
+    n = ys.size
+    index = np.full(region.shape, -1, np.int64)
+    index[ys, xs] = np.arange(n)
+    rows, cols, known = [], [], []
+    degree = np.zeros(n)
+    for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        yy, xx = ys + dy, xs + dx
+        ok = (yy >= 0) & (yy < region.shape[0]) & (xx >= 0) & (xx < region.shape[1])
+        degree += ok
+        j = np.where(
+            ok, index[np.clip(yy, 0, region.shape[0] - 1), np.clip(xx, 0, region.shape[1] - 1)], -1
+        )
+        inner = ok & (j >= 0)
+        rows.append(np.flatnonzero(inner))
+        cols.append(j[inner])
+        outer = np.flatnonzero(ok & (j < 0))
+        known.append((outer, yy[outer], xx[outer]))
+    r = np.concatenate([np.arange(n), *rows])
+    c = np.concatenate([np.arange(n), *cols])
+    v = np.concatenate([degree, -np.ones(r.size - n)])
+    return sp.csc_matrix((v, (r, c)), shape=(n, n)), ys, xs, known
+
+
+def inpaint_region(channels, region: np.ndarray, base=None):
+    """Fill the ``region`` texels of each channel from the texels around, in place.
+
+    The fill is the harmonic (membrane) interpolant: the solution of Laplace's equation on the
+    region with the texels around it as the boundary values. It is smooth, exact for linear
+    ramps, and never leaves the range of the boundary. OpenCV's ``cv2.inpaint`` serves 8-bit
+    photographs; on float data its Navier-Stokes method leaves ripples of about a third of a
+    feature's depth across a 5-texel strand, and its Telea method overshoots, so this fill is
+    a sparse solve (scipy, one LU factorisation for every channel) on the bounding box of the
+    region only: the cost follows the marked area, not the tile size.
+
+    With ``base`` the fill is of the difference ``channel - base``, added back to ``base``: a
+    repaired texel takes the base there plus the change the texels around it show.
+
+    Parameters
+    ----------
+    channels : sequence of (S, S) float32 arrays
+        Written in place at the ``region`` texels, unchanged elsewhere (bit for bit).
+    region : (S, S) bool
+    base : sequence of (S, S) arrays, optional
+        One per channel.
+    """
+    region = np.asarray(region, bool)
+    if not region.any():
+        return
+    rows, cols = np.flatnonzero(region.any(1)), np.flatnonzero(region.any(0))
+    box = np.s_[max(rows[0] - 1, 0) : rows[-1] + 2, max(cols[0] - 1, 0) : cols[-1] + 2]
+    inside = region[box]
+    if inside.all():  # no texel around to fill from: leave the channels as they are
+        return
+    matrix, ys, xs, known = _laplace_system(inside)
+    rhs = np.zeros((ys.size, len(channels)))
+    for k, channel in enumerate(channels):
+        view = np.asarray(channel[box], np.float64)
+        if base is not None:
+            view = view - np.asarray(base[k][box], np.float64)
+        for outer, yy, xx in known:
+            rhs[outer, k] += view[yy, xx]
+    solution = spla.splu(matrix).solve(rhs)
+    for k, channel in enumerate(channels):
+        view = channel[box]
+        value = solution[:, k]
+        if base is not None:
+            value = value + np.asarray(base[k][box], np.float64)[ys, xs]
+        view[ys, xs] = value.astype(view.dtype)
+
+
 def keep_weight(
     coarse: np.ndarray,
     fine: np.ndarray,
@@ -275,14 +356,16 @@ def keep_weight(
 
     ``coarse * (1 - soft(fine)) * (1 - soft(~coverage))`` where ``soft`` is
     :func:`feather_outward`: replaced texels get exactly 0 and the blend ramps back over
-    ``feather_px`` texels outside them.
+    ``feather_px`` texels outside them. ``fine=None`` leaves the fine-mask factor out (the
+    ``transfer`` fill of :func:`clean_textures` repairs those texels instead).
 
     Returns
     -------
     (S, S) float32 in [0, 1]
     """
     w = np.clip(np.asarray(coarse, np.float32), 0.0, 1.0)
-    w = w * (1.0 - feather_outward(np.asarray(fine, bool), feather_px))
+    if fine is not None:
+        w = w * (1.0 - feather_outward(np.asarray(fine, bool), feather_px))
     if coverage is not None:
         w *= 1.0 - feather_outward(~np.asarray(coverage, bool), feather_px)
     return w.astype(np.float32)
@@ -298,12 +381,17 @@ def clean_textures(
     fine: np.ndarray,
     feather_px: float = 2.0,
     weight: np.ndarray | None = None,
+    fill: str = "transfer",
 ):
-    """Replace the masked texels of one expression's textures by the clean neutral.
+    """Clean one expression's textures with the identity's masks and clean neutral.
 
-    Texels outside the coarse mask, inside the fine mask or outside ``coverage`` take the
-    clean neutral values; the rest keep the expression's values; the transition is the soft
-    :func:`keep_weight` (no visible seam).
+    Texels outside the coarse mask or outside ``coverage`` take the clean neutral values, the
+    rest keep the expression's values, and the transition is the soft :func:`keep_weight` (no
+    visible seam). Texels under the fine mask hold the neutral's artefacts; with
+    ``fill="transfer"`` they take the clean neutral plus the expression's change to it,
+    inpainted from the texels around (a fold that crosses a hair strand stays whole, and no
+    artefact texel is read); with ``fill="neutral"`` they take the clean neutral as it is,
+    with the soft blend around them.
 
     Parameters
     ----------
@@ -315,13 +403,17 @@ def clean_textures(
     fine : (S, S) bool
     feather_px : float
     weight : (S, S) float32, optional
-        :func:`keep_weight` of these masks, when the caller has it already.
+        :func:`keep_weight` of these masks (with ``fine=None`` for the ``transfer`` fill), when
+        the caller has it already.
+    fill : {"transfer", "neutral"}
 
     Returns
     -------
     albedo : (S, S, 3) float32
     displacement : (S, S) float32
     """
+    if fill not in ("transfer", "neutral"):
+        raise ValueError(f"clean_textures: fill must be 'transfer' or 'neutral', got {fill!r}")
     ed, cd = _squeeze(expr_displacement), _squeeze(clean_displacement)
     shapes = {expr_albedo.shape[:2], clean_albedo.shape[:2], ed.shape, cd.shape, coarse.shape}
     shapes.add(np.shape(fine))
@@ -329,9 +421,21 @@ def clean_textures(
         shapes.add(np.shape(coverage))
     if len(shapes) != 1:
         raise ValueError(f"clean_textures inputs differ in size: {sorted(shapes)}")
-    w = keep_weight(coarse, fine, coverage, feather_px) if weight is None else weight
     ca = np.asarray(clean_albedo, np.float32)
-    albedo = np.asarray(expr_albedo, np.float32) - ca  # in place from here: bounded memory
+    albedo = np.array(expr_albedo, np.float32)  # a copy, changed in place: bounded memory
+    fine = np.asarray(fine, bool)
+    if fill == "transfer" and fine.any():
+        ed = np.array(ed, np.float32)
+        if coverage is not None:  # no change where the scan saw nothing (the blend drops it)
+            hole = ~np.asarray(coverage, bool)
+            albedo[hole] = ca[hole]
+            ed[hole] = cd[hole]
+        planes = [albedo[..., c] for c in range(3)] + [ed]  # views: filled in place
+        inpaint_region(planes, fine, base=[ca[..., c] for c in range(3)] + [cd])
+    if weight is None:
+        weight = keep_weight(coarse, fine if fill == "neutral" else None, coverage, feather_px)
+    w = weight
+    albedo -= ca
     albedo *= w[..., None]
     albedo += ca
     displacement = ed - cd

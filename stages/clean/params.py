@@ -26,6 +26,10 @@ dilation_px            0          Safety margin (texels) grown around the mask. 
                                   artefact.
 feather_px             2.0        Width (texels) of the soft blend outside every replaced
                                   region (fine mask, coverage holes) when cleaning; 0 = hard.
+fill                   transfer   Expression texels under the fine mask: ``transfer`` takes the
+                                  clean neutral plus the expression's change to it, inpainted
+                                  from the texels around (a fold that crosses a hair strand
+                                  stays whole); ``neutral`` takes the clean neutral as it is.
 =====================  =========  =========================================================
 
 The defaults suit artefacts as sharp as the simulator's (1-texel strands up to 1024 px, exact
@@ -68,6 +72,7 @@ class CleanParams:
     min_component_area : int
     dilation_px : int
     feather_px : float
+    fill : {"transfer", "neutral"}
     """
 
     history: int = _DEFAULTS["history"]
@@ -79,6 +84,7 @@ class CleanParams:
     min_component_area: int = _DEFAULTS["min_component_area"]
     dilation_px: int = _DEFAULTS["dilation_px"]
     feather_px: float = _DEFAULTS["feather_px"]
+    fill: str = _DEFAULTS["fill"]
 
     def __post_init__(self):
         def integer(name, lo):
@@ -106,6 +112,10 @@ class CleanParams:
         integer("min_component_area", 1)
         integer("dilation_px", 0)
         number("feather_px", 0.0)
+        if self.fill not in ("transfer", "neutral"):
+            raise InputError(
+                f"clean parameter fill must be 'transfer' or 'neutral', got {self.fill!r}"
+            )
 
     @classmethod
     def from_dict(cls, values=None) -> CleanParams:

@@ -15,23 +15,23 @@ compares. Two ways in:
 
 Without either, the baked neutral is used unrepaired (the fine mask is then empty).
 
-Inpainting is OpenCV's Navier-Stokes method (Bertalmio et al. 2001) per channel on float32
-data (its Telea method overshoots on float input); it fills each marked region from its border
-inward, so a repaired texel takes the smooth skin around it (a painted-over artefact loses its
-pores, which an artist's clone brush would keep; the fill keeps no trace of the artefact).
+The fill is the harmonic interpolant of the texels around each marked region
+(:func:`~stages.clean.core.inpaint_region`), so a repaired texel takes the smooth skin around
+it (a painted-over artefact loses its pores, which an artist's clone brush would keep; the
+fill keeps no trace of the artefact).
 """
 
 from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 
 from stages.errors import InputError
 from stages.imageio import BackgroundWriter, image_info, read_image, write_preview_png
 from stages.io import write_text
 
+from .core import inpaint_region
 from .run import _overlay, _small, read_mask, tile_paths
 
 __all__ = ["edit_region", "repair_tile", "run_repair_neutral", "EDIT_THRESHOLD"]
@@ -39,8 +39,6 @@ __all__ = ["edit_region", "repair_tile", "run_repair_neutral", "EDIT_THRESHOLD"]
 #: A baked texel is marked for repair when its edit-layer value is at least this (bilinear
 #: baking of a binary layer: 0.5 is the half-texel border).
 EDIT_THRESHOLD = 0.5
-#: Inpainting neighbourhood radius (texels).
-INPAINT_RADIUS = 3
 
 
 def edit_region(edit: np.ndarray, coverage: np.ndarray | None = None) -> np.ndarray:
@@ -51,15 +49,10 @@ def edit_region(edit: np.ndarray, coverage: np.ndarray | None = None) -> np.ndar
     return region
 
 
-def _inpaint(channel: np.ndarray, mask8: np.ndarray, radius: int) -> np.ndarray:
-    return cv2.inpaint(np.ascontiguousarray(channel, np.float32), mask8, radius, cv2.INPAINT_NS)
-
-
 def repair_tile(
     albedo: np.ndarray,
     displacement: np.ndarray,
     region: np.ndarray,
-    radius: int = INPAINT_RADIUS,
 ):
     """Fill the ``region`` texels of one baked tile from their surroundings.
 
@@ -68,9 +61,7 @@ def repair_tile(
     albedo : (S, S, 3) float
     displacement : (S, S) or (S, S, 1) float
     region : (S, S) bool
-        Texels to repair.
-    radius : int
-        Inpainting radius in texels.
+        Texels to repair (filled by :func:`~stages.clean.core.inpaint_region`).
 
     Returns
     -------
@@ -88,20 +79,7 @@ def repair_tile(
             f"{region.shape} must be (S, S, 3), (S, S) and (S, S)"
         )
     out_a, out_d = albedo.copy(), d.copy()
-    if not region.any():
-        return out_a, out_d
-    rows, cols = np.flatnonzero(region.any(1)), np.flatnonzero(region.any(0))
-    m = 2 * int(radius) + 2  # the fill reads this far around the region
-    box = np.s_[
-        max(rows[0] - m, 0) : rows[-1] + m + 1,
-        max(cols[0] - m, 0) : cols[-1] + m + 1,
-    ]
-    mask8 = region[box].astype(np.uint8)
-    inside = region[box]
-    for c in range(3):
-        filled = _inpaint(albedo[box][..., c], mask8, radius)
-        out_a[box][..., c][inside] = filled[inside]
-    out_d[box][inside] = _inpaint(d[box], mask8, radius)[inside]
+    inpaint_region([out_a[..., c] for c in range(3)] + [out_d], region)
     return out_a, out_d
 
 

@@ -313,7 +313,7 @@ def run_clean_textures(
         Tiles stacked vertically, each row: raw | mask | cleaned, as the paper's cleanup
         figure (mask: white = expression kept, black = clean neutral, fine mask in red).
     params : CleanParams or dict, optional
-        Only ``feather_px`` is used here.
+        Only ``feather_px`` and ``fill`` are used here.
     preview_size : int
     progress : callable
 
@@ -344,11 +344,12 @@ def run_clean_textures(
             coarse_m = read_mask(co[t], size)
             fine_m = read_mask(fi[t], size) > 0.5
             cov = None if cv is None else read_mask(cv[t], size) > 0.5
-            w = keep_weight(coarse_m, fine_m, cov, p.feather_px)
+            w = keep_weight(coarse_m, fine_m if p.fill == "neutral" else None, cov, p.feather_px)
             raw_small = None if preview_png is None else _small(expr_a, preview_size)
             out_a, out_d = clean_textures(
-                expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px, weight=w
-            )
+                expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px,
+                weight=w, fill=p.fill,
+            )  # fmt: skip
             del expr_a, expr_d, clean_a, clean_d  # before the writes queue: bounded memory
             writer.write(oa[t], out_a)
             writer.write(od[t], out_d)

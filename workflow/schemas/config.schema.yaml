@@ -269,6 +269,7 @@ properties:
           min_component_area: {type: integer, minimum: 1, default: 1, description: "Drop 8-connected mask components smaller than this many texels; 1 keeps all."}
           dilation_px: {type: integer, minimum: 0, default: 0, description: "Safety margin grown around the fine mask (it can swallow wrinkles next to artefacts)."}
           feather_px: {type: number, minimum: 0, default: 2.0, description: "Width in texels of the soft blend outside replaced texels when cleaning."}
+          fill: {type: string, enum: [transfer, neutral], default: transfer, description: "What an expression keeps at fine-mask texels: transfer (the clean neutral plus the expression's change inpainted from the texels around, so a fold under a hair strand stays whole) or neutral (the clean neutral as it is)."}
   wrinkles:
     type: object
     description: >
