@@ -47,17 +47,21 @@ def test_score_known_answers():
     shifted = lm + np.array([3.0, 0.0])  # 3 px / inter-ocular 40 = NME 0.075
     pred_lids["lower_L"] = pred_lids["lower_L"] + np.array([0.0, 6.0])  # closed eye seen open
     row, e = score({"landmarks": shifted, "eyelids": pred_lids}, data)
-    assert np.allclose(e, 0.075)
+    assert np.allclose(e["nme"], 0.075)
     diag = np.hypot(60.0, 80.0)  # landmarks span 60 x 80
     # eyelid: 3 of 12 points (lower_L) are 6 px off their lid, the others on it
     assert row["eyelid"] == pytest.approx(6.0 * 3 / 12 / diag)
+    np.testing.assert_allclose(e["eyelid"], 6.0 * 3 / 12 / diag)
+    np.testing.assert_array_equal(e["closed"], [1.0, 0.0])  # the wink is the closed-eye image
+    assert row["eyelid_closed"] == pytest.approx(6.0 * 3 / 12 / diag)
     # only the wink's closed left eye counts: aperture 6 predicted, 0 true
     assert row["closed_eyes"] == 1
     assert row["eye_opening"] == pytest.approx(6.0 / diag)
     assert row["fr10"] == 0.0 and row["auc10"] == pytest.approx(0.25, abs=2e-3)
     no_lids = LandmarkSet("u", ["a.png", "b.png"], lm)
-    row, _ = score({"landmarks": lm, "eyelids": None}, no_lids)
+    row, e = score({"landmarks": lm, "eyelids": None}, no_lids)
     assert row["nme"] == 0.0 and np.isnan(row["eyelid"]) and np.isnan(row["eye_opening"])
+    assert np.isnan(e["eyelid"]).all() and np.isnan(row["eyelid_closed"])
 
 
 def test_tables_order_models_and_mark_missing_metrics():
@@ -73,7 +77,7 @@ def test_tables_order_models_and_mark_missing_metrics():
     assert list(table.index) == ["base", "full"]
     assert table.loc["base", "NME (%)"] == 6.12 and table.loc["full", "FR@10% (%)"] == 25.0
     md = format_markdown("s", table)
-    assert "| full | 5.0 | 25.0 | 0.5 | 1.0 | - | 4 | 0 |" in md
+    assert "| full | 5.0 | 25.0 | 0.5 | 1.0 | - | - | 4 | 0 |" in md  # no eyelid_closed column
 
 
 def test_test_sets_skip_with_reasons(tmp_path):

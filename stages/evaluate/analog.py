@@ -23,7 +23,10 @@ add ``wink_L``/``wink_R`` to ``scans.expressions`` for winks).
 Output: one folder in the render-shard layout, so
 :func:`stages.evaluate.renders.load_shard` reads it as a LandmarkSet::
 
-    <out_dir>/000000.png, 000000_landmarks.json, ...   (as in a render shard)
+    <out_dir>/000000.png, 000000_landmarks.json, 000000_normal.exr, 000000_seg.png,
+             000000_weights.npz, ...   (as in a render shard; the normals are those of the
+             true mesh with its true displacement, the weights its tension against the true
+             neutral)
     <out_dir>/metadata.csv   image, identity, scan, view, eye_state, expression_kind
                              (the eye state in the shards' vocabulary: neutral = eyes open), ...
     <out_dir>/manifest.json, contact_sheet.png
@@ -216,7 +219,9 @@ def render_analog(
             return f"real-analog: image {k + 1}/{len(plan)} ({scan}, {spec.info['state']})"
 
         folders = {"base": os.fspath(tmp)}
-        outputs = ("image", "landmarks")
+        # normals and segmentation: the normals experiment's truth; weights: the true mesh's
+        # compression, which picks its wrinkle pixels
+        outputs = ("image", "normal", "segmentation", "landmarks", "weights")
         done = render_images(
             scene, model, specs, folders, outputs=outputs, describe=describe, progress=progress
         )
@@ -261,7 +266,9 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
     """:class:`~stages.render.shard.ImageSpec` of every planned image, one at a time.
 
     The scan's true mesh, posed and framed as :func:`~stages.render.sampling.sample_params`
-    draws for the image's key, with zero wrinkle weights (every map is the truth map).
+    draws for the image's key. Its tension weights against the true neutral (``tension`` of
+    the render config) are passed on for the ``_weights.npz`` output only: every staged map is
+    the truth map, so the blend they drive gives the truth map whatever their values.
     """
     from stages.render.sampling import (
         head_transform,
@@ -271,8 +278,10 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
         world_to_camera,
     )
     from stages.render.shard import ImageSpec
+    from stages.tension import TensionParams, VertexGraph, tension_weights
 
-    zeros = np.zeros(model.n_vertices, np.float32)
+    tparams = TensionParams.from_dict(cfg.get("tension"))
+    graph = VertexGraph(model.edges, model.n_vertices)
     rest_cache = {}
     for k, (identity, scan, state, view) in enumerate(plan):
         key = zlib.crc32(f"{identity}/{scan}/{view}".encode())
@@ -281,6 +290,9 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
             rest_cache[identity] = _vertices(scans_dir / identity, "neutral", model.n_vertices)
         deformed = _vertices(scans_dir / identity, scan, model.n_vertices)
         rot, centre = head_transform(model, rest_cache[identity], p)
+        _, comp, expa = tension_weights(
+            rest_cache[identity], deformed[None], model.edges, tparams, graph
+        )
         cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
         yield ImageSpec(
             stem=f"{k:06d}",
@@ -288,8 +300,8 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
             textures=textures[(identity, scan)],
             stage_dir=os.fspath(stage / identity / scan),
             world=(deformed - centre) @ rot.T,
-            compression=zeros,
-            expansion=zeros,
+            compression=np.ascontiguousarray(comp[0], np.float32),
+            expansion=np.ascontiguousarray(expa[0], np.float32),
             camera_matrix=cam,
             world_to_camera=world_to_camera(cam),
             K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),

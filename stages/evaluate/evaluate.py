@@ -36,9 +36,13 @@ COLUMNS = (
     "fr10",
     "auc10",
     "eyelid",
+    "eyelid_closed",
     "eye_opening",
     "closed_eyes",
 )
+
+#: Per-image columns of the long CSV beside the metrics (``set``, ``image`` first).
+PER_IMAGE = ("nme", "eyelid", "closed")
 
 #: External (non-render) test sets: name -> (module, function, keyword arguments, needs a path).
 EXTERNAL_SETS = {
@@ -158,7 +162,7 @@ def load_test_set(name: str, spec: dict) -> LandmarkSet:
 
 
 # ----------------------------------------------------------------------------- metrics
-def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple[dict, np.ndarray]:
+def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple[dict, dict]:
     """Metrics of a prediction on a set.
 
     Parameters
@@ -174,10 +178,14 @@ def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple
     Returns
     -------
     row : dict
-        ``images``, ``nme``, ``fr10``, ``auc10`` (fractions), ``eyelid``, ``eye_opening``
+        ``images``, ``nme``, ``fr10``, ``auc10`` (fractions), ``eyelid`` (all images),
+        ``eyelid_closed`` (the blink and wink images), ``eye_opening`` (their closed eyes)
         (fractions of the box diagonal; NaN where the set has no eyelids or no closed eye),
         ``closed_eyes`` (count).
-    nme : (N,) per-image NME
+    per_image : dict
+        :data:`PER_IMAGE` arrays (N,): ``nme``, ``eyelid`` (NaN without eyelids) and
+        ``closed`` (1.0 for a blink or wink image, else 0.0): what the paired intervals of the
+        report resample.
     """
     from stages.facemodel.model import resample_polyline
 
@@ -189,15 +197,24 @@ def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple
         "fr10": M.failure_rate(e, 0.10),
         "auc10": M.auc(e, 0.10),
         "eyelid": float("nan"),
+        "eyelid_closed": float("nan"),
         "eye_opening": float("nan"),
         "closed_eyes": 0,
     }
+    closed_state = np.isin(data.eye_state, ["blink", "wink"])
+    per_image = {
+        "nme": e,
+        "eyelid": np.full(len(e), np.nan),
+        "closed": closed_state.astype(np.float64),
+    }
     lids = pred.get("eyelids")
     if data.eyelids is None or lids is None:
-        return row, e
+        return row, per_image
     diag = M.bbox_diagonal(data.landmarks)
-    row["eyelid"] = float(M.eyelid_error(dict(lids), data.eyelids, diag).mean())
-    closed_state = np.isin(data.eye_state, ["blink", "wink"])
+    per_image["eyelid"] = M.eyelid_error(dict(lids), data.eyelids, diag)
+    row["eyelid"] = float(per_image["eyelid"].mean())
+    if closed_state.any():
+        row["eyelid_closed"] = float(per_image["eyelid"][closed_state].mean())
     errs = []
     for side in ("L", "R"):
         up, lo = lids[f"upper_{side}"], lids[f"lower_{side}"]
@@ -211,7 +228,7 @@ def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple
         all_errs = np.concatenate(errs)
         row["eye_opening"] = float(all_errs.mean())
         row["closed_eyes"] = int(all_errs.size)
-    return row, e
+    return row, per_image
 
 
 def evaluate_model(
@@ -228,7 +245,7 @@ def evaluate_model(
     Returns
     -------
     rows : list of dict (:data:`COLUMNS`)
-    errors : dict set name -> (N,) per-image NME
+    errors : dict set name -> per-image arrays (:data:`PER_IMAGE`)
     """
     if checkpoint is not None:
         import torch
@@ -275,7 +292,10 @@ def evaluate_model(
 
 
 def write_results(rows: list[dict], errors: dict, csv_path, nme_path) -> None:
-    """Metric rows as CSV and per-image NMEs as a long CSV ``set,image,nme`` (atomically).
+    """Metric rows as CSV and the per-image values as a long CSV (atomically).
+
+    The long CSV has the columns ``set,image`` and :data:`PER_IMAGE` (``nme``, ``eyelid``,
+    ``closed``), one row per test image.
 
     Text, not npz: numpy's zip members carry the write time, so npz files of the same numbers
     differ byte for byte between runs.
@@ -287,11 +307,15 @@ def write_results(rows: list[dict], errors: dict, csv_path, nme_path) -> None:
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     with atomic_path(csv_path) as tmp:
         table.to_csv(tmp, index=False)
+    sizes = [len(v["nme"]) for v in errors.values()]
     per_image = pd.DataFrame(
         {
-            "set": np.repeat(list(errors), [len(v) for v in errors.values()]),
-            "image": np.concatenate([np.arange(len(v)) for v in errors.values()] or [[]]),
-            "nme": np.concatenate([np.asarray(v, float) for v in errors.values()] or [[]]),
+            "set": np.repeat(list(errors), sizes),
+            "image": np.concatenate([np.arange(n) for n in sizes] or [[]]),
+            **{
+                k: np.concatenate([np.asarray(v[k], float) for v in errors.values()] or [[]])
+                for k in PER_IMAGE
+            },
         }
     )
     with atomic_path(nme_path) as tmp:

@@ -71,8 +71,9 @@ def write_report(
             "",
             "Metrics as in the paper: NME normalised by the inter-ocular distance (outer eye "
             "corners), FR@10% and AUC@10% of the per-image NME, eyelid point-to-polyline error "
-            "and eye-opening error on the closed eyes of blink and wink images (percent of the "
-            "face box diagonal). '-' = the set has no eyelid truth or no closed eye.",
+            "(all images, and the blink and wink images) and eye-opening error on the closed "
+            "eyes of blink and wink images (percent of the face box diagonal). '-' = the set has "
+            "no eyelid truth or no closed eye.",
             "",
             f"Render shards: trained on {', '.join(train_items)}; tested on "
             f"{', '.join(test_items)} of every variant (same sampled faces for every variant).",
@@ -81,13 +82,24 @@ def write_report(
             "",
         ]
     )
-    written = write_tables(rows, out_tables, sets, skipped, header=header)
-    progress(f"tables: {len(written)} files in {out_tables}")
-    per_model = {}
+    per_model, per_set = {}, {s: {} for s in sets}
     for path in errors:
         name = os.path.basename(path).removesuffix("_nme.csv")
         table = pd.read_csv(path)
         per_model[name] = {k: g["nme"].to_numpy() for k, g in table.groupby("set", sort=False)}
+        for k, g in table.groupby("set", sort=False):
+            if k in per_set:
+                per_set[k][name] = g.reset_index(drop=True)
+    intro = (
+        "NME normalised by the inter-ocular distance; eyelid and eye-opening errors in percent "
+        "of the face box diagonal; closed eyes are those of the blink and wink images. "
+        f"Trained on the render shards {', '.join(train_items)}, tested on "
+        f"{', '.join(test_items)} of every variant."
+    )
+    written = write_tables(
+        rows, out_tables, sets, skipped, header=header, per_image=per_set, intro=intro
+    )
+    progress(f"tables: {len(written)} files in {out_tables}")
     order = sorted(per_model, key=lambda m: MODEL_ORDER.index(m) if m in MODEL_ORDER else 99)
     for s in sets:
         curves = {m: per_model[m][s] for m in order if s in per_model[m]}

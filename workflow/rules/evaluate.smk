@@ -33,6 +33,7 @@ rule render_analog:
         other_views=EVAL["analog_other_views"],
         seed=config["seed"],
         render=config["render"],
+        tension=config["tension"],
     script:
         "../scripts/render_analog.py"
 
@@ -107,10 +108,17 @@ rule report:
         summary=report(
             "results/evaluation/summary.md", category="Metrics", labels={"table": "all sets"}
         ),
+        html=report(
+            "results/evaluation/summary.html",
+            caption="../report/tables.rst",
+            category="Metrics",
+            labels={"table": "all sets, with paired differences to base"},
+        ),
         tables=[
             report(f"results/evaluation/{s}.csv", category="Metrics", labels={"table": s})
             for s in TEST_SETS
         ],
+        paired=[f"results/evaluation/{s}_paired.csv" for s in TEST_SETS],
         markdown=[f"results/evaluation/{s}.md" for s in TEST_SETS],
         ced=[
             report(
@@ -151,3 +159,98 @@ rule report:
         test_items=TEST_ITEMS,
     script:
         "../scripts/report.py"
+
+
+rule train_normals:
+    """Trains the normals U-Net on one render variant's training shards (results/normals/{variant}/)."""
+    input:
+        shards=train_shards,
+        code=stage_code("train_normals"),
+    output:
+        model="results/normals/{variant}/model.pt",
+        summary="results/normals/{variant}/train.json",
+    log:
+        "logs/train_normals/{variant}.log",
+    benchmark:
+        "benchmarks/train_normals/{variant}.tsv"
+    wildcard_constraints:
+        variant=one_of(VARIANTS),
+    conda:
+        "../../environment.yml"
+    threads: NORMALS["threads"]
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    params:
+        normals=NORMALS,
+        seed=config["seed"],
+    script:
+        "../scripts/train_normals.py"
+
+
+rule evaluate_normals:
+    """Angular errors of one variant's normals U-Net on every set with true normals (results/evaluation/normals/)."""
+    input:
+        checkpoint="results/normals/{variant}/model.pt",
+        sets=normal_set_inputs,
+        code=stage_code("evaluate_normals"),
+    output:
+        metrics="results/evaluation/normals/{variant}.csv",
+        per_image="results/evaluation/normals/{variant}_per_image.csv",
+    log:
+        "logs/evaluate_normals/{variant}.log",
+    benchmark:
+        "benchmarks/evaluate_normals/{variant}.tsv"
+    wildcard_constraints:
+        variant=one_of(VARIANTS),
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=20,
+    params:
+        sets=NORMAL_SETS,
+        normals=NORMALS,
+    script:
+        "../scripts/evaluate_normals.py"
+
+
+rule normals_report:
+    """The normals tables with paired differences to base (results/evaluation/normals.*) and the base-vs-full figure (results/report/normals.png)."""
+    input:
+        metrics=expand("results/evaluation/normals/{variant}.csv", variant=VARIANTS),
+        per_image=expand("results/evaluation/normals/{variant}_per_image.csv", variant=VARIANTS),
+        checkpoints=[f"results/normals/{v}/model.pt" for v in ("base", "full") if v in VARIANTS],
+        sets=normal_set_inputs,
+        code=stage_code("normals_report"),
+    output:
+        html=report(
+            "results/evaluation/normals.html",
+            caption="../report/normals_tables.rst",
+            category="Normals",
+            labels={"table": "angular errors, with paired differences to base"},
+        ),
+        markdown="results/evaluation/normals.md",
+        figure=report(
+            "results/report/normals.png",
+            caption="../report/normals.rst",
+            category="Normals",
+            labels={"figure": "base vs full"},
+        ),
+    log:
+        "logs/normals_report/normals.log",
+    benchmark:
+        "benchmarks/normals_report/normals.tsv"
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    params:
+        sets=NORMAL_SETS,
+        figure_set=NORMALS_FIGURE_SET,
+        normals=NORMALS,
+    script:
+        "../scripts/normals_report.py"

@@ -81,7 +81,36 @@ def evaluation_outputs():
     if not EVAL_ENABLED:
         return []
     return [
+        *normals_outputs(),
         "results/evaluation/summary.md",
         *expand("results/evaluation/{set}.csv", set=TEST_SETS),
         *expand("results/report/{figure}.png", figure=REPORT_PREVIEWS),
     ]
+
+
+# The normals experiment (evaluate.normals): the sets that hold true normals (the held-out
+# render shards of every variant, the real-analog renders), and its outputs.
+NORMALS = EVAL["normals"]
+NORMALS_ENABLED = bool(EVAL_ENABLED and NORMALS["enabled"])
+NORMAL_SETS = {
+    name: (spec["folders"] if spec["kind"] == "renders" else [spec["path"]])
+    for name, spec in TEST_SETS.items()
+    if spec["kind"] == "renders" or name == "real_analog"
+}
+NORMALS_FIGURE_SET = (
+    "real_analog" if "real_analog" in NORMAL_SETS else next(iter(NORMAL_SETS), None)
+)
+
+
+def normal_set_inputs(wildcards):
+    return sorted({f for folders in NORMAL_SETS.values() for f in folders})
+
+
+def normals_outputs():
+    """The normals report, when enabled; it compares variants with base and shows full."""
+    if not NORMALS_ENABLED or not NORMAL_SETS:
+        return []
+    if not {"base", "full"} <= set(VARIANTS):
+        print("normals experiment skipped: it needs the base and full variants", file=sys.stderr)
+        return []
+    return ["results/evaluation/normals.html", "results/report/normals.png"]

@@ -555,6 +555,30 @@ properties:
               scale: {type: number, minimum: 0, default: 0.08}
               rotate: {type: number, minimum: 0, default: 10.0}
               contrast: {type: number, minimum: 0, default: 0.2}
+      normals:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          The surface-normal experiment (stages.evaluate.normals, paper Sec. 4.2): one small
+          U-Net per render variant trained on its training shards (image -> camera-space
+          normals, cosine loss over face pixels), tested on the held-out shards of every
+          variant and on the real-analog set. Off in the demo default; config/ablation.yaml
+          turns it on.
+        properties:
+          enabled: {type: boolean, default: false}
+          crop_size: {type: integer, minimum: 16, maximum: 1024, default: 128, description: "Side in pixels of the square face crop (divisible by 2^(levels-1))."}
+          channels:
+            type: array
+            items: {type: integer, minimum: 1, maximum: 512}
+            minItems: 2
+            maxItems: 6
+            default: [16, 32, 64]
+            description: Features per U-Net level (the first at full resolution).
+          epochs: {type: integer, minimum: 1, maximum: 10000, default: 40}
+          batch_size: {type: integer, minimum: 1, maximum: 1024, default: 8}
+          learning_rate: {type: number, exclusiveMinimum: 0, maximum: 1, default: 2.0e-3}
+          threads: {type: integer, minimum: 1, maximum: 256, default: 1, description: "torch threads (fixed, so results do not depend on --cores)."}
       sets:
         type: object
         default: {}

@@ -14,6 +14,8 @@ with stage_run(sm.log[0]) as progress:
 
     config = dict(sm.params.render)
     config["threads"] = config.get("threads") or sm.threads
+    if not config.get("tension"):  # render.tension left empty: the tension section
+        config["tension"] = dict(sm.params.tension)
     result = render_analog(
         os.path.dirname(sm.input.scans[0]),
         sm.input.model,
