@@ -92,3 +92,11 @@ def test_dlib_unreadable_image_and_bad_predictor_name_the_file(dlib_model, tmp_p
         bl.DlibLandmarks(predictor_path=junk)
     with pytest.raises(InputError, match="missing.dat: dlib shape predictor not found"):
         bl.DlibLandmarks(predictor_path=tmp_path / "missing.dat")
+
+
+def test_cli_help_prints_usage_and_runs_nothing(capsys):
+    with pytest.raises(SystemExit) as exc:
+        bl.main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage: python -m stages.evaluate.baselines" in out and "NME" in out
