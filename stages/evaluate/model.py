@@ -189,14 +189,19 @@ def split_points(points: np.ndarray, arch: dict) -> tuple[np.ndarray, dict]:
 # ----------------------------------------------------------------------------- checkpoints
 def save_checkpoint(path, model: LandmarkCNN, meta: dict | None = None) -> None:
     """Write the weights, the architecture and :data:`FORMAT` (atomically)."""
-    from stages.io import atomic_path
-
     payload = {
         "format": FORMAT,
         "arch": model.arch,
         "state_dict": model.state_dict(),
         "meta": dict(meta or {}),
     }
+    write_payload(path, payload)
+
+
+def write_payload(path, payload: dict) -> None:
+    """``torch.save`` a checkpoint dict byte-reproducibly and atomically."""
+    from stages.io import atomic_path
+
     # through a buffer: torch names the zip's root folder after the file, and atomic_path's
     # temporary name is random, so saving to it directly would not be byte-reproducible
     buf = io.BytesIO()
@@ -204,6 +209,21 @@ def save_checkpoint(path, model: LandmarkCNN, meta: dict | None = None) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(buf.getvalue())
+
+
+def read_payload(path, what: str, fmt: str) -> dict:
+    """The checkpoint dict of ``path``; InputError naming the file when it is missing, not a
+    torch checkpoint or of another format than ``fmt``."""
+    if not os.path.isfile(path):
+        raise InputError(f"{what} checkpoint does not exist", path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a bad file
+        raise InputError(f"not a readable torch checkpoint ({type(exc).__name__})", path) from None
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise InputError(f"checkpoint format {got!r} is not {fmt!r}", path)
+    return payload
 
 
 def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN, dict]:
@@ -220,15 +240,7 @@ def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN,
         Naming the file: not a torch checkpoint, another format, another architecture than
         ``expect_arch``, or weights that do not fit the stored architecture.
     """
-    if not os.path.isfile(path):
-        raise InputError("landmark model checkpoint does not exist", path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a bad file
-        raise InputError(f"not a readable torch checkpoint ({type(exc).__name__})", path) from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise InputError(f"checkpoint format {got!r} is not {FORMAT!r}", path)
+    payload = read_payload(path, "landmark model", FORMAT)
     try:
         arch = resolve_arch(payload.get("arch"))
     except InputError as exc:

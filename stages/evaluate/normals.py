@@ -34,9 +34,7 @@ config gives byte-identical checkpoints.
 
 from __future__ import annotations
 
-import io
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -280,7 +278,7 @@ def cosine_loss(pred, true, mask) -> torch.Tensor:
 def fit_unet(data: dict, cfg: dict, seed: int = 0, progress=print) -> tuple[UNet, list[float]]:
     """Train a :class:`UNet` on :func:`load_normal_set` arrays; returns it (eval mode) and the
     mean training loss per epoch."""
-    from stages.evaluate.train import set_determinism
+    from stages.evaluate.train import run_epochs, set_determinism
 
     cfg = resolve_normals(cfg)
     set_determinism(seed, cfg["threads"])
@@ -288,32 +286,12 @@ def fit_unet(data: dict, cfg: dict, seed: int = 0, progress=print) -> tuple[UNet
     y = torch.from_numpy(np.ascontiguousarray(data["normals"].transpose(0, 3, 1, 2)))
     m = torch.from_numpy(data["face"])
     model = UNet(cfg["channels"])
-    opt = torch.optim.AdamW(model.parameters(), lr=float(cfg["learning_rate"]), weight_decay=1e-4)
-    epochs, bs = int(cfg["epochs"]), int(cfg["batch_size"])
-    sched = torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=float(cfg["learning_rate"]), total_steps=epochs * math.ceil(len(x) / bs)
-    )
-    gen = torch.Generator().manual_seed(int(seed))
-    losses = []
-    t0 = time.perf_counter()
-    for epoch in range(epochs):
-        model.train()
-        order = torch.randperm(len(x), generator=gen)
-        total = 0.0
-        for start in range(0, len(x), bs):  # mini-batches
-            idx = order[start : start + bs]
-            loss = cosine_loss(model(x[idx]), y[idx], m[idx])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(idx)
-        losses.append(total / len(x))
-        if epoch == 0 or (epoch + 1) % max(1, epochs // 5) == 0 or epoch + 1 == epochs:
-            progress(
-                f"epoch {epoch + 1}/{epochs}: 1 - cos {losses[-1]:.4f} ({time.perf_counter() - t0:.1f} s)"
-            )
-    model.eval()
+    losses = run_epochs(
+        model, len(x), lambda idx, _gen: cosine_loss(model(x[idx]), y[idx], m[idx]),
+        epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
+        learning_rate=float(cfg["learning_rate"]), weight_decay=1e-4, seed=seed,
+        label="1 - cos", progress=progress, reports=5,
+    )  # fmt: skip
     return model, losses
 
 
@@ -329,27 +307,20 @@ def predict_normals(model: UNet, images: np.ndarray, batch: int = 16) -> np.ndar
 
 def save_normals_checkpoint(path, model: UNet, meta: dict | None = None) -> None:
     """Weights, architecture and :data:`FORMAT`, byte-reproducibly and atomically."""
-    from stages.io import atomic_path
+    from stages.evaluate.model import write_payload
 
-    payload = {"format": FORMAT, "channels": model.channels, "state_dict": model.state_dict(),
-               "meta": dict(meta or {})}  # fmt: skip
-    buf = io.BytesIO()  # the zip's root folder is named after the file: write through a buffer
-    torch.save(payload, buf)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(buf.getvalue())
+    write_payload(
+        path,
+        {"format": FORMAT, "channels": model.channels, "state_dict": model.state_dict(),
+         "meta": dict(meta or {})},
+    )  # fmt: skip
 
 
 def load_normals_checkpoint(path) -> tuple[UNet, dict]:
     """A U-Net from its checkpoint (eval mode) and its ``meta``; a bad file is an InputError."""
-    if not os.path.isfile(path):
-        raise InputError("normals model checkpoint does not exist", path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a bad file
-        raise InputError(f"not a readable torch checkpoint ({type(exc).__name__})", path) from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise InputError(f"not a normals U-Net checkpoint of format {FORMAT!r}", path)
+    from stages.evaluate.model import read_payload
+
+    payload = read_payload(path, "normals model", FORMAT)
     model = UNet(payload["channels"])
     try:
         model.load_state_dict(payload["state_dict"])

@@ -116,37 +116,70 @@ def fit(
             f"y has {t.shape[1]} points, the model predicts {model.mean_shape.shape[0]}"
         )
     model.mean_shape.copy_(t.mean(dim=0))
-    opt = torch.optim.AdamW(
-        model.parameters(), lr=float(cfg["learning_rate"]), weight_decay=float(cfg["weight_decay"])
-    )
-    epochs, bs = int(cfg["epochs"]), int(cfg["batch_size"])
-    steps = epochs * math.ceil(len(x) / bs)
+
+    def batch_loss(idx, gen):
+        xb, yb = augment(x[idx], t[idx], cfg["augment"], gen)
+        return F.l1_loss(model(xb), yb)
+
+    losses = run_epochs(
+        model, len(x), batch_loss, epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
+        learning_rate=float(cfg["learning_rate"]), weight_decay=float(cfg["weight_decay"]),
+        seed=seed, label="L1", progress=progress,
+    )  # fmt: skip
+    return model, losses
+
+
+def run_epochs(
+    model,
+    n: int,
+    batch_loss,
+    *,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    weight_decay: float,
+    seed: int,
+    label: str,
+    progress=print,
+    reports: int = 10,
+) -> list[float]:
+    """The training loop of the evaluation's networks: AdamW with a one-cycle schedule.
+
+    Every epoch visits the ``n`` items in an order drawn from one generator seeded with
+    ``seed``, in mini-batches of ``batch_size``; ``batch_loss(idx, gen)`` returns the mean loss
+    of the items ``idx`` (it may draw augmentation from ``gen``, the same generator). The
+    model is in training mode during the loop and in eval mode after it.
+
+    Returns
+    -------
+    list of float
+        The mean loss per item of every epoch; ``reports`` of them are printed (``label``).
+    """
+    opt = torch.optim.AdamW(model.parameters(), lr=learning_rate, weight_decay=weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=float(cfg["learning_rate"]), total_steps=steps
+        opt, max_lr=learning_rate, total_steps=epochs * math.ceil(n / batch_size)
     )
     gen = torch.Generator().manual_seed(int(seed))
     losses = []
     t0 = time.perf_counter()
     for epoch in range(epochs):
         model.train()
-        order = torch.randperm(len(x), generator=gen)
+        order = torch.randperm(n, generator=gen)
         total = 0.0
-        for start in range(0, len(x), bs):  # mini-batches
-            idx = order[start : start + bs]
-            xb, yb = augment(x[idx], t[idx], cfg["augment"], gen)
-            loss = F.l1_loss(model(xb), yb)
+        for start in range(0, n, batch_size):  # mini-batches
+            idx = order[start : start + batch_size]
+            loss = batch_loss(idx, gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             sched.step()
             total += float(loss.detach()) * len(idx)
-        losses.append(total / len(x))
-        if epoch == 0 or (epoch + 1) % max(1, epochs // 10) == 0 or epoch + 1 == epochs:
-            progress(
-                f"epoch {epoch + 1}/{epochs}: L1 {losses[-1]:.4f} ({time.perf_counter() - t0:.1f} s)"
-            )
+        losses.append(total / n)
+        if epoch == 0 or (epoch + 1) % max(1, epochs // reports) == 0 or epoch + 1 == epochs:
+            elapsed = time.perf_counter() - t0
+            progress(f"epoch {epoch + 1}/{epochs}: {label} {losses[-1]:.4f} ({elapsed:.1f} s)")
     model.eval()
-    return model, losses
+    return losses
 
 
 def subsample(data: LandmarkSet, max_images: int) -> LandmarkSet:
