@@ -76,12 +76,12 @@ def test_paired_table_and_its_report_outputs(tmp_path):
     r = table.loc["full"]
     assert r["NME: difference"] == pytest.approx(-0.5)
     assert r["NME: excludes 0"] and r["NME: images"] == n
-    assert r["eyelid, closed eyes: difference"] == pytest.approx(-0.3)
-    assert r["eyelid, closed eyes: images"] == n // 4
-    assert r["eyelid: difference"] == pytest.approx(-0.3 / 4)
+    assert r["eyelid error, closed eyes: difference"] == pytest.approx(-0.3)
+    assert r["eyelid error, closed eyes: images"] == n // 4
+    assert r["eyelid error: difference"] == pytest.approx(-0.3 / 4)
     cells = paired_cells(table)
     assert cells.iloc[0, 0].startswith("-0.50 [-0.50, -0.50] *")
-    assert "full's NME error is lower than base's" in paired_sentence("s", table)
+    assert "full's NME is lower than base's" in paired_sentence("s", table)
     rows = pd.DataFrame(
         [
             {"model": m, "set": "s", "images": n, "nme": x["nme"].mean(), "fr10": 0.0,

@@ -79,8 +79,8 @@ def format_markdown(name: str, table: pd.DataFrame, note: str = "") -> str:
 #: Paired-difference columns: label -> (per-image column, closed-eye images only).
 PAIRED = {
     "NME": ("nme", False),
-    "eyelid": ("eyelid", False),
-    "eyelid, closed eyes": ("eyelid", True),
+    "eyelid error": ("eyelid", False),
+    "eyelid error, closed eyes": ("eyelid", True),
 }
 
 
@@ -161,7 +161,7 @@ def paired_sentence(name: str, table: pd.DataFrame, reference: str = "base") -> 
         for label in PAIRED:
             if r[f"{label}: excludes 0"]:
                 word = "lower" if r[f"{label}: difference"] < 0 else "higher"
-                hits.append(f"{model}'s {label} error is {word} than {reference}'s")
+                hits.append(f"{model}'s {label} is {word} than {reference}'s")
     if not hits:
         return (
             f"On {name}, no difference to {reference} excludes zero: the test images do not "
