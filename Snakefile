@@ -1,7 +1,17 @@
 # Mesh-tension driven expression wrinkles: the DAG. Wiring only; all logic lives in stages/.
+import sys
+
 from snakemake.utils import min_version
 
+sys.path.insert(0, workflow.basedir)
+
+from stages.config import check_config_file  # noqa: E402
+
 min_version("9.0")
+
+# The workflow's own config file, named if its top level is not a mapping (Snakemake reads the
+# --configfile files before this line and reports those itself).
+check_config_file("config/config.yaml")
 
 
 configfile: "config/config.yaml"

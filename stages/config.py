@@ -1,20 +1,127 @@
 """Config checks beyond the JSON schema, and names the DAG needs at dry-run time.
 
 The schema (``workflow/schemas/config.schema.yaml``) fixes types, ranges and defaults; this
-module checks what a schema cannot (that a model folder exists, that names are known) and
-answers questions the DAG must settle before any job runs, reading only small files.
+module turns a failed schema validation into one line naming the key (:func:`schema_error`),
+checks what a schema cannot (finite numbers, that a model folder exists, that names are known)
+and answers questions the DAG must settle before any job runs, reading only small files. Every
+error is one :class:`~stages.errors.InputError` line that names the config key (and the file,
+where there is one).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
+import string
 
 from stages.errors import InputError
 
 #: Identity and expression names (the DAG's wildcard constraints in workflow/rules/common.smk).
 IDENTITY_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_\-]*")
+
+
+def config_key(path) -> str:
+    """Dotted name of a config key from its path of keys and list indices.
+
+    ``("render", "camera", "distance", 1)`` is ``render.camera.distance[1]``.
+    """
+    out = ""
+    for part in path:
+        if isinstance(part, int) and not isinstance(part, bool):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 4] + " ..."
+
+
+def schema_error(exc: BaseException) -> BaseException:
+    """One-line :class:`InputError` naming the config key, from a failed schema validation.
+
+    ``exc`` is a jsonschema ``ValidationError`` or the error that wraps it (as raised by
+    ``snakemake.utils.validate``). An unknown key lists the known keys of its section. An
+    error that carries no schema validation error is returned as it is.
+    """
+    from jsonschema.exceptions import ValidationError, best_match
+
+    error, seen = exc, set()
+    while error is not None and not isinstance(error, ValidationError) and id(error) not in seen:
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    if not isinstance(error, ValidationError):
+        return exc
+    error = best_match([error])  # the branch of an anyOf that fits the value's type
+    path = list(error.absolute_path)
+    if (
+        error.validator == "additionalProperties"
+        and error.validator_value is False
+        and isinstance(error.instance, dict)
+    ):
+        known = list(error.schema.get("properties", {}))
+        patterns = list(error.schema.get("patternProperties", {}))
+        extra = [
+            k
+            for k in error.instance
+            if k not in known and not any(re.search(p, str(k)) for p in patterns)
+        ]
+        if extra:
+            more = f" (and {', '.join(map(repr, extra[1:]))})" if extra[1:] else ""
+            return InputError(
+                f"config {config_key([*path, extra[0]])}: unknown key{more}; known: "
+                + ", ".join(known)
+            )
+    where = config_key(path) or "(top level)"
+    return InputError(f"config {where}: {_one_line(error.message)}")
+
+
+def check_finite(config, path=()) -> None:
+    """Every number in the config is finite: NaN or infinity anywhere is an :class:`InputError`
+    naming its key (JSON-schema bounds let NaN through: every comparison with it is false)."""
+    if isinstance(config, dict):
+        for key, value in config.items():
+            check_finite(value, (*path, key))
+    elif isinstance(config, (list, tuple)):
+        for i, value in enumerate(config):
+            check_finite(value, (*path, i))
+    elif isinstance(config, float) and not math.isfinite(config):
+        raise InputError(f"config {config_key(path)}: {config} is not a finite number")
+
+
+def check_config_file(path) -> None:
+    """A config file that exists is a mapping of keys at its top level (else an
+    :class:`InputError` naming the file). A missing file is left to Snakemake."""
+    if not os.path.exists(path):
+        return
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        try:
+            data = json.loads(text)  # as Snakemake reads it: JSON first, then YAML
+        except ValueError:
+            data = yaml.load(text, Loader=yaml.FullLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or exc
+        raise InputError(
+            f"config file is not valid YAML: {_one_line(problem, 200)}",
+            path,
+            None if mark is None else mark.line + 1,
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read config file ({_one_line(exc, 200)})", path) from None
+    if not isinstance(data, dict):
+        found = "nothing" if data is None else f"a {type(data).__name__}"
+        raise InputError(
+            f"config file must hold a mapping of keys at its top level, found {found}", path
+        )
 
 
 def ict_index_path(model_cfg: dict) -> str:
@@ -78,6 +185,12 @@ def posed_expressions(config: dict) -> dict:
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise InputError(f"config scans.expressions lists {', '.join(map(repr, twice))} twice")
+    if not names and scans["expression_identities"] > 0:
+        raise InputError(
+            f"config scans.expressions is empty, but scans.expression_identities is "
+            f"{scans['expression_identities']}: list the posed expressions of the simulated "
+            "expression scans, or set scans.expression_identities to 0 for a neutral-only library"
+        )
     if scans["expression_identities"] > scans["identities"]:
         raise InputError(
             f"config scans.expression_identities ({scans['expression_identities']}) is larger "
@@ -190,23 +303,67 @@ def identity_table(config: dict) -> list:
     return rows
 
 
+def coarse_user_masks(config: dict) -> dict | None:
+    """``{tile: path}`` of the user coarse masks (``clean.coarse_user_mask``), or None.
+
+    The pattern names the skin tile as ``{tile}`` (a plain path serves a one-tile model); it
+    may hold no other field, and every tile's file must exist.
+    """
+    pattern = config["clean"]["coarse_user_mask"]
+    if pattern is None:
+        return None
+    key = "config clean.coarse_user_mask"
+    tiles = skin_tiles(config)
+    try:
+        fields = {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
+    except ValueError as exc:
+        raise InputError(f"{key}: {pattern!r} is not a valid path pattern ({exc})") from None
+    other = sorted(fields - {"tile"})
+    if other:
+        raise InputError(f"{key}: {pattern!r} may name only {{tile}}, not {{{other[0]}}}")
+    if not fields and len(tiles) > 1:
+        raise InputError(
+            f"{key}: {pattern!r} needs {{tile}}: the {config['model']['source']} model has "
+            f"skin tiles {', '.join(map(str, tiles))}"
+        )
+    masks = {t: pattern.format(tile=t) if fields else pattern for t in tiles}
+    for tile, path in masks.items():
+        if not os.path.isfile(path):
+            raise InputError(f"user coarse mask of skin tile {tile} does not exist ({key})", path)
+    return masks
+
+
 def check_config(config: dict) -> None:
-    """Checks the schema cannot make; raises :class:`InputError` with one clear message."""
+    """Checks the schema cannot make; raises :class:`InputError` with one clear message.
+
+    Runs after the schema validation (which fills in the defaults).
+    """
+    check_finite(config)
     model_expression_names(config)
     if config["scans"]["source"] == "demo":
         posed_expressions(config)
     from stages.clean import CleanParams
     from stages.register import check_params
 
+    # the stages' own checks, their messages prefixed with the section (a ValueError or
+    # TypeError of a value the schema let through is a config error as well)
     try:
         check_params(config["registration"]["params"])
-    except InputError as exc:
+    except (TypeError, ValueError) as exc:
         raise InputError(f"config registration.params: {exc}") from None
-    CleanParams.from_dict(config["clean"]["params"])
+    from stages.register.gate import check_gate, check_on_fail
+
+    check_gate(config["registration"].get("gate"))
+    check_on_fail(config["registration"].get("on_fail"))
+    try:
+        CleanParams.from_dict(config["clean"]["params"])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"config clean.params: {exc}") from None
+    coarse_user_masks(config)
     if config["render_shards"]["enabled"]:
         from stages.render.config import resolve_config
 
         try:
             resolve_config(config["render"])
-        except InputError as exc:
+        except (TypeError, ValueError) as exc:
             raise InputError(f"config render: {exc}") from None

@@ -44,8 +44,12 @@ def section(*keys: str) -> dict:
 
 
 def _default(node: dict, where: str):
-    if "properties" in node:  # a nested section: the defaults of its keys
-        return {k: _default(v, f"{where}.{k}") for k, v in node["properties"].items()}
+    props = node.get("properties", {})
+    # a section whose keys have no defaults of their own takes its own default (render.tension:
+    # empty, which means the tension section's values)
+    own = "default" in node and not any("default" in v or "properties" in v for v in props.values())
+    if props and not own:  # a nested section: the defaults of its keys
+        return {k: _default(v, f"{where}.{k}") for k, v in props.items()}
     if "default" not in node:
         raise KeyError(f"config schema: no default for {where}")
     return copy.deepcopy(node["default"])

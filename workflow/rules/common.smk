@@ -4,6 +4,7 @@ import os
 import re
 import sys
 
+from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 sys.path.insert(0, workflow.basedir)
@@ -12,15 +13,26 @@ from stages import layout  # noqa: E402
 from stages.closure import import_closure  # noqa: E402
 from stages.config import (  # noqa: E402
     check_config,
+    coarse_user_masks,
     identity_table,
     model_expression_names,
     posed_expressions,
+    schema_error,
     showcase_settings,
     skin_tiles,
 )
 
-validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+# Every config error stops the load here, as one line naming the key: the schema (types,
+# ranges, unknown keys; defaults filled in), then the checks a schema cannot make.
+try:
+    validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+except WorkflowError as exc:
+    raise schema_error(exc) from None
 check_config(config)
+# The user coarse mask as {tile: path}: a "{tile}" pattern in a rule's params would be taken
+# for a wildcard of the rule.
+if config["clean"]["coarse_user_mask"] is not None:
+    config["clean"]["coarse_user_mask"] = coarse_user_masks(config)
 
 
 #: A posed expression's name: any scan name but the neutral's.
@@ -295,7 +307,8 @@ def render_outputs():
     if not (config["render_shards"]["enabled"] and EXPRESSION_IDENTITIES):
         return []
     showcase = ["results/report/showcase.png"] if SHOWCASE_IDENTITY else []
-    return gather.render("results/renders/full/{scatteritem}") + showcase
+    items = gather.render("{scatteritem}")
+    return [f"results/renders/{v}/{item}" for v in VARIANTS for item in items] + showcase
 
 
 def scan_outputs():

@@ -125,6 +125,7 @@ properties:
       expression_identities:
         type: integer
         minimum: 0
+        maximum: 100000
         default: 3
         description: >
           How many of them have posed-expression scans (the first ones; the paper had 52).
@@ -136,7 +137,8 @@ properties:
         description: >
           Posed expressions of the expression identities: names from the simulator's defaults
           (surprise, smile, frown, squint, blink, wink_L, wink_R, disgust, pucker, mouth_open)
-          or from `posed`.
+          or from `posed`, each once. Empty only with expression_identities 0 (a neutral-only
+          library). Used only when source is demo.
       posed:
         type: object
         default: {}
@@ -197,16 +199,16 @@ properties:
           smoothness: 20}; distances are shares of the face bounding-box diagonal.
         properties:
           seed: {type: integer, minimum: 0, default: 0, description: "Seed of the principal-axes search's point sampling (scans without landmarks)."}
-          coarse_samples: {type: integer, minimum: 0, default: 3000, description: "Scan points the principal-axes search uses."}
-          rigid_iterations: {type: integer, minimum: 0, default: 15, description: "Iterations of the trimmed rigid ICP (with scale)."}
+          coarse_samples: {type: integer, minimum: 0, maximum: 1000000, default: 3000, description: "Scan points the principal-axes search uses."}
+          rigid_iterations: {type: integer, minimum: 0, maximum: 1000, default: 15, description: "Iterations of the trimmed rigid ICP (with scale)."}
           rigid_max_distance: {type: number, minimum: 0, default: 0.12, description: "Pair rejection distance of the first rigid iteration (share of the face diagonal)."}
-          rigid_keep: {type: number, minimum: 0, default: 0.8, description: "Share of the closest pairs kept by the trimmed ICP."}
+          rigid_keep: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: "Share of the closest pairs kept by the trimmed ICP."}
           measured_surface: {type: boolean, default: true, description: "Fit and refine against the scan mesh displaced by its own displacement map (the measured surface)."}
           measured_blur: {type: number, minimum: 0, default: 0.0, description: "Blur in texels of the displacement map before it displaces the scan mesh (0 is off)."}
-          fit_iterations: {type: integer, minimum: 0, default: 40, description: "Iterations of the first model fit (from the rigid pose, with landmarks and a shrinking rejection distance)."}
+          fit_iterations: {type: integer, minimum: 0, maximum: 1000, default: 40, description: "Iterations of the first model fit (from the rigid pose, with landmarks and a shrinking rejection distance)."}
           fit_tolerance: {type: number, minimum: 0, default: 2.0e-5, description: "The first fit stops once the fitted surface moves less than this (RMS, share of the diagonal) in one step."}
           fit_max_distance: {type: number, minimum: 0, default: 0.04, description: "Pair rejection distance of the first fit iteration (share of the diagonal)."}
-          fit_keep: {type: number, minimum: 0, default: 0.9, description: "Share of the closest pairs kept in the first fit."}
+          fit_keep: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.9, description: "Share of the closest pairs kept in the first fit."}
           min_distance: {type: number, minimum: 0, default: 0.012, description: "Rejection distance of the last fit iteration and of the refinement (share of the diagonal)."}
           point_weight: {type: number, minimum: 0, default: 0.01, description: "Point-to-point weight beside point-to-plane."}
           landmark_weight: {type: number, minimum: 0, default: 0.02, description: "Total weight of the landmarks.json pairs relative to the surface pairs."}
@@ -214,20 +216,46 @@ properties:
           reg_expression: {type: number, minimum: 0, default: 1.0e-5, description: "Tikhonov weight per pair on the expression coefficients of expression scans."}
           reg_expression_neutral: {type: number, minimum: 0, default: 0.003, description: "Tikhonov weight per pair on the expression coefficients of neutral scans."}
           expression_bounds: {type: ["array", "null"], items: {type: number}, minItems: 2, maxItems: 2, default: [0.0, 1.0], description: "Bounds [low, high] of the expression coefficients in the polish (ARKit-style weights are in [0, 1]); null leaves them free."}
-          polish_iterations: {type: integer, minimum: 0, default: 30, description: "Iterations (at most; at least half of them) of the second fit, the polish, on pairs within min_distance."}
+          polish_iterations: {type: integer, minimum: 0, maximum: 1000, default: 30, description: "Iterations (at most; at least half of them) of the second fit, the polish, on pairs within min_distance."}
           polish_tolerance: {type: number, minimum: 0, default: 2.0e-6, description: "The polish stops once the fitted surface moves less than this (RMS, share of the diagonal) in one step."}
-          polish_keep: {type: number, minimum: 0, default: 0.95, description: "Share of the pairs the polish keeps (it trims the deepest furrows, which the model cannot follow)."}
+          polish_keep: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.95, description: "Share of the pairs the polish keeps (it trims the deepest furrows, which the model cannot follow)."}
           polish_landmark_weight: {type: number, minimum: 0, default: 0.0, description: "Landmark weight in the polish of expression scans (whose identity is held)."}
           polish_landmark_weight_neutral: {type: number, minimum: 0, default: 0.02, description: "Landmark weight in the polish of neutral scans (it pins the identity's sliding)."}
           polish_reg_expression: {type: number, minimum: 0, default: 0.0, description: "Tikhonov weight on the expression coefficients of expression scans in the polish."}
-          refine_iterations: {type: integer, minimum: 0, default: 3, description: "Iterations of the per-vertex Laplacian refinement."}
+          refine_iterations: {type: integer, minimum: 0, maximum: 100, default: 3, description: "Iterations of the per-vertex Laplacian refinement."}
           smoothness: {type: number, minimum: 0, default: 10.0, description: "Bi-Laplacian weight of the refinement's offsets."}
           damping: {type: number, minimum: 0, default: 0.0001, description: "Damping of the refinement's normal equations."}
           carry_neutral_offsets: {type: boolean, default: true, description: "Start expression fits from the registered neutral's refined offsets."}
           covered_distance: {type: number, minimum: 0, default: 0.012, description: "Vertex coverage and residual rejection distance (share of the diagonal)."}
           bake_distance: {type: number, minimum: 0, default: 0.002, description: "Texel coverage distance of the bake (share of the diagonal)."}
           expression_bake_surface: {type: string, enum: [fit, refined], default: "fit", description: "The surface an expression scan's displacement is measured from: fit (the model fit, so every wrinkle stays in the map) or refined (the refinement also follows the furrows)."}
-          pad: {type: integer, minimum: 0, default: 8, description: "Island padding iterations of the baked textures."}
+          pad: {type: integer, minimum: 0, maximum: 256, default: 8, description: "Island padding iterations of the baked textures."}
+      on_fail:
+        type: string
+        enum: [refuse, warn]
+        default: refuse
+        description: >
+          What a registration that fails the quality gate (registration.gate) does: refuse (the
+          job fails with one message naming the scan file and the failed checks, and writes no
+          output) or warn (the outputs are written and the report's "gate" entry and the npz's
+          gate_passed flag mark the scan). A non-finite pose is refused either way.
+      gate:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          Quality gate of every registration (stages.register.gate), checked after the rigid
+          alignment and after the fit; null switches a check off. Percentages are of the face
+          bounding-box diagonal. A reflected or non-finite pose always fails.
+        properties:
+          max_scale_ratio: {type: [number, "null"], minimum: 1, default: 1.25, description: "Largest ratio, either way, of the pose's scale to the landmarks-only (Umeyama) scale of the model's landmarks onto landmarks.json (scans with landmarks)."}
+          max_landmark_residual_percent: {type: [number, "null"], minimum: 0, default: 1.5, description: "Largest RMS landmark distance left by a landmarks-only similarity (Umeyama) of the fitted mesh's landmarks onto landmarks.json: landmarks in another label order, mirrored or of another scan leave more (scans with landmarks)."}
+          min_face_coverage: {type: [number, "null"], minimum: 0, maximum: 1, default: 0.5, description: "Smallest share of the model's face vertices with a scan point within registration.params.covered_distance."}
+          min_texture_coverage: {type: [number, "null"], minimum: 0, maximum: 1, default: 0.3, description: "Smallest share of the skin tiles' island texels the bake covers, all skin tiles together (when textures are baked)."}
+          min_albedo_signal: {type: [number, "null"], minimum: 0, maximum: 1, default: 0.9, description: "Smallest share of the covered texels whose baked albedo is not black (when textures are baked)."}
+          max_residual_median_percent: {type: [number, "null"], minimum: 0, default: 0.1, description: "Largest median distance of the covered face vertices to the scan; a NaN residual (no face vertex covered) always fails."}
+          max_residual_p95_percent: {type: [number, "null"], minimum: 0, default: 0.5, description: "Largest 95th-percentile distance of the covered face vertices to the scan."}
+          min_scan_density: {type: [number, "null"], minimum: 0, default: 0.25, description: "Smallest number of scan vertices near the registered skin per covered skin vertex: a fragment of a scan stretched over the face by a wrong scale covers it with few points."}
   clean:
     type: object
     description: >
@@ -264,8 +292,8 @@ properties:
           var_threshold: {type: number, exclusiveMinimum: 0, default: 16.0, description: "MOG2 squared Mahalanobis threshold on 0-255 levels (16 flags about 15.5 levels in one channel); lower flags more."}
           detect_shadows: {type: boolean, default: false, description: "MOG2 shadow detection; off means darker texels count as changes."}
           displacement_scale: {type: ["number", "null"], default: null, description: "Model units spanned by the 255 levels that displacement is mapped to; null uses the 0.5-99.5 percentile range of the clean map."}
-          open_kernel: {type: integer, minimum: 1, default: 1, description: "Odd side in texels of the opening that removes isolated noise; 1 is off (3 or more erases 1-texel hair strands)."}
-          close_kernel: {type: integer, minimum: 1, default: 3, description: "Odd side in texels of the closing that fills small gaps; 1 is off."}
+          open_kernel: {type: integer, minimum: 1, maximum: 255, default: 1, description: "Odd side in texels of the opening that removes isolated noise; 1 is off (3 or more erases 1-texel hair strands)."}
+          close_kernel: {type: integer, minimum: 1, maximum: 255, default: 3, description: "Odd side in texels of the closing that fills small gaps; 1 is off."}
           min_component_area: {type: integer, minimum: 1, default: 1, description: "Drop 8-connected mask components smaller than this many texels; 1 keeps all."}
           dilation_px: {type: integer, minimum: 0, default: 0, description: "Safety margin grown around the fine mask (it can swallow wrinkles next to artefacts)."}
           feather_px: {type: number, minimum: 0, default: 2.0, description: "Width in texels of the soft blend outside replaced texels when cleaning."}
@@ -293,16 +321,19 @@ properties:
       pad:
         type: integer
         minimum: 0
+        maximum: 256
         default: 4
         description: Rings of seam padding of the tension maps.
       block_rows:
         type: integer
         minimum: 1
+        maximum: 8192
         default: 64
         description: Texel rows per aggregation block (memory against speed; results unchanged).
       preview_size:
         type: integer
         minimum: 64
+        maximum: 4096
         default: 256
         description: Edge in texels of each panel of the wrinkle-map preview.
   graft:
@@ -317,6 +348,7 @@ properties:
       k:
         type: integer
         minimum: 1
+        maximum: 1000
         default: 1
         description: >
           1 grafts from the nearest identity; k > 1 draws uniformly among the k nearest, seeded
@@ -337,6 +369,7 @@ properties:
       count:
         type: integer
         minimum: 1
+        maximum: 100000
         default: 2
         description: >
           Number of shards (Snakemake scatter count; `--set-scatter render=N` overrides it).
@@ -345,15 +378,21 @@ properties:
       images_per_shard:
         type: integer
         minimum: 1
+        maximum: 10000
         default: 4
         description: Images per shard and variant.
       variants:
         type: array
         items: {type: string, enum: [base, albedo_only, displacement_only, full]}
+        minItems: 1
+        uniqueItems: true
         default: [base, albedo_only, displacement_only, full]
         description: >
           base uses the neutral textures only; albedo_only and displacement_only blend one of
-          the wrinkle maps by the image's tension; full blends both (the paper's method).
+          the wrinkle maps by the image's tension; full blends both (the paper's method). Any
+          non-empty subset, each variant once; `all` renders (and, with evaluate, trains on)
+          exactly these. The paired differences of the evaluation are to base (none without
+          it), and the report's render figure shows base and full where they are rendered.
   showcase:
     type: object
     description: >
@@ -379,11 +418,13 @@ properties:
       size:
         type: integer
         minimum: 64
+        maximum: 4096
         default: 256
         description: Height in pixels of every crop.
       samples:
         type: integer
         minimum: 1
+        maximum: 4096
         default: 16
         description: Cycles samples per render.
   render:
@@ -391,86 +432,101 @@ properties:
     additionalProperties: false
     default: {}
     description: >
-      Scene and sampling settings of the renders (stages.render.config checks the values).
+      Scene and sampling settings of the renders: types and ranges here, the rest in
+      stages.render.config ([min, max] in order, shares summing to at most 1, known HDRIs).
     properties:
-      resolution: {default: 256, description: "Image size in pixels: one number (square) or [width, height]."}
-      samples: {default: 16, description: "Cycles samples per pixel."}
-      denoise: {default: true, description: "Denoise with OpenImageDenoise."}
-      denoise_quality: {default: "BALANCED", description: "OpenImageDenoise quality: HIGH, BALANCED or FAST."}
-      threads: {default: 0, description: "Render threads; 0 is Blender's automatic count (the workflow passes the job's threads)."}
-      max_bounces: {default: 4, description: "Cycles light bounces."}
+      resolution:
+        anyOf:
+          - {type: integer, minimum: 1, maximum: 8192}
+          - {type: array, items: {type: integer, minimum: 1, maximum: 8192}, minItems: 2, maxItems: 2}
+        default: 256
+        description: "Image size in pixels: one number (square) or [width, height], each 1 to 8192."
+      samples: {type: integer, minimum: 1, maximum: 4096, default: 16, description: "Cycles samples per pixel."}
+      denoise: {type: boolean, default: true, description: "Denoise with OpenImageDenoise."}
+      denoise_quality: {type: string, enum: [HIGH, BALANCED, FAST, high, balanced, fast], default: "BALANCED", description: "OpenImageDenoise quality: HIGH, BALANCED or FAST."}
+      threads: {type: integer, minimum: 0, maximum: 1024, default: 0, description: "Render threads; 0 is Blender's automatic count (the workflow passes the job's threads)."}
+      max_bounces: {type: integer, minimum: 0, maximum: 1024, default: 4, description: "Cycles light bounces."}
       displacement:
         type: object
         additionalProperties: false
         default: {}
         description: "How the displacement maps reach the surface."
         properties:
-          method: {default: "adaptive", description: "adaptive (micropolygon dicing), fixed (subdivision levels), bump (shading only) or none."}
-          dicing_rate: {default: 1.0, description: "Pixels per micropolygon edge (adaptive)."}
-          levels: {default: 2, description: "Subdivision levels (fixed)."}
-          scale: {default: 1.0, description: "Factor on the displacement maps (model units, cm)."}
-          subdivision: {default: "simple", description: "simple keeps the surface on the model's faces (exact landmark and depth truth); catmull_clark smooths coarse meshes but moves the surface off the control mesh."}
+          method: {type: string, enum: [adaptive, fixed, bump, none], default: "adaptive", description: "adaptive (micropolygon dicing), fixed (subdivision levels), bump (shading only) or none."}
+          dicing_rate: {type: number, minimum: 0.1, maximum: 1000, default: 1.0, description: "Pixels per micropolygon edge (adaptive); at least 0.1, as in Blender."}
+          levels: {type: integer, minimum: 0, maximum: 6, default: 2, description: "Subdivision levels (fixed); each level makes four times the faces."}
+          scale: {type: number, default: 1.0, description: "Factor on the displacement maps (model units, cm)."}
+          subdivision: {type: string, enum: [simple, catmull_clark], default: "simple", description: "simple keeps the surface on the model's faces (exact landmark and depth truth); catmull_clark smooths coarse meshes but moves the surface off the control mesh."}
       camera:
         type: object
         additionalProperties: false
         default: {}
         description: "Camera sampling."
         properties:
-          distance: {default: [45.0, 60.0], description: "[min, max] distance from the face centre (model units, cm)."}
-          focal_length: {default: [55.0, 85.0], description: "[min, max] focal length (mm)."}
-          sensor_width: {default: 36.0, description: "Sensor width (mm)."}
-          yaw: {default: [-30.0, 30.0], description: "[min, max] yaw around the head's up axis (degrees)."}
-          pitch: {default: [-15.0, 15.0], description: "[min, max] pitch (degrees)."}
+          distance: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [45.0, 60.0], description: "[min, max] distance from the face centre (model units, cm)."}
+          focal_length: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, default: [55.0, 85.0], description: "[min, max] focal length (mm)."}
+          sensor_width: {type: number, exclusiveMinimum: 0, default: 36.0, description: "Sensor width (mm)."}
+          yaw: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [-30.0, 30.0], description: "[min, max] yaw around the head's up axis (degrees)."}
+          pitch: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [-15.0, 15.0], description: "[min, max] pitch (degrees)."}
       head_pose:
         type: object
         additionalProperties: false
         default: {}
         description: "Head rotation sampling, [min, max] in degrees."
         properties:
-          yaw: {default: [-15.0, 15.0], description: "[min, max] yaw (degrees)."}
-          pitch: {default: [-10.0, 10.0], description: "[min, max] pitch (degrees)."}
-          roll: {default: [-8.0, 8.0], description: "[min, max] roll (degrees)."}
+          yaw: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [-15.0, 15.0], description: "[min, max] yaw (degrees)."}
+          pitch: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [-10.0, 10.0], description: "[min, max] pitch (degrees)."}
+          roll: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [-8.0, 8.0], description: "[min, max] roll (degrees)."}
       identity_shape:
         type: object
         additionalProperties: false
         default: {}
         description: "Identity shape coefficients of sampled faces."
         properties:
-          std: {default: 1.0, description: "Standard deviation of the identity coefficients."}
-          clip: {default: 3.0, description: "Clip of the identity coefficients (standard deviations)."}
+          std: {type: number, minimum: 0, default: 1.0, description: "Standard deviation of the identity coefficients."}
+          clip: {type: number, minimum: 0, default: 3.0, description: "Clip of the identity coefficients (standard deviations)."}
       expression:
         type: object
         additionalProperties: false
         default: {}
         description: "Expression sampling."
         properties:
-          max_shapes: {default: 4, description: "Expression shapes mixed per image, at most."}
-          weight: {default: [0.2, 1.0], description: "[min, max] weight of each sampled shape."}
-          blink_share: {default: 0.15, description: "Share of images with both eyes closed."}
-          wink_share: {default: 0.1, description: "Share of images with one eye closed."}
-          squint_share: {default: 0.1, description: "Share of images squinting."}
-          neutral_share: {default: 0.05, description: "Share of images with the neutral expression."}
+          max_shapes: {type: integer, minimum: 1, maximum: 64, default: 4, description: "Expression shapes mixed per image, at most."}
+          weight: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, default: [0.2, 1.0], description: "[min, max] weight of each sampled shape."}
+          blink_share: {type: number, minimum: 0, maximum: 1, default: 0.15, description: "Share of images with both eyes closed."}
+          wink_share: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "Share of images with one eye closed."}
+          squint_share: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "Share of images squinting."}
+          neutral_share: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "Share of images with the neutral expression."}
       lighting:
         type: object
         additionalProperties: false
         default: {}
         description: "Image-based lighting."
         properties:
-          hdris: {default: null, description: "Names of Blender's world HDRIs to sample from; null uses every one."}
-          strength: {default: [0.6, 1.4], description: "[min, max] world strength."}
-          rotation: {default: [0.0, 360.0], description: "[min, max] world rotation (degrees)."}
-          world_map_resolution: {default: 512, description: "Side of the HDRI importance-sampling map, rebuilt per image (the world rotates); 0 is Blender's automatic size, which costs about 0.7 s an image."}
-      tension: {type: object, default: {}, description: "Tension weighting of the render's wrinkle weights (the tension section's keys); empty uses the tension section."}
+          hdris: {type: [array, "null"], items: {type: string}, default: null, description: "Names of Blender's world HDRIs to sample from; null uses every one."}
+          strength: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, default: [0.6, 1.4], description: "[min, max] world strength."}
+          rotation: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [0.0, 360.0], description: "[min, max] world rotation (degrees)."}
+          world_map_resolution: {type: integer, minimum: 0, maximum: 8192, default: 512, description: "Side of the HDRI importance-sampling map, rebuilt per image (the world rotates); 0 is Blender's automatic size, which costs about 0.7 s an image."}
+      tension:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: "Tension weighting of the render's wrinkle weights (the tension section's keys, same ranges); empty uses the tension section."
+        properties:
+          strength: {type: number, exclusiveMinimum: 0}
+          bias: {type: number, minimum: -1, maximum: 1}
+          expansion_iterations: {type: integer, minimum: -20, maximum: 20}
+          compression_iterations: {type: integer, minimum: -20, maximum: 20}
       skin:
         type: object
         additionalProperties: false
         default: {}
         description: "Skin shader."
         properties:
-          roughness: {default: 0.45, description: "Principled BSDF roughness of the skin."}
-          specular: {default: 0.5, description: "Principled BSDF specular level of the skin."}
-      hidden_materials: {default: ["M_EyeOcclusion", "M_EyeBlend", "M_EyeLashes"], description: "Materials not rendered: ICT-FaceKit's eye occlusion and blend shells and its eyelash cards, which render as dark bands without their alpha texture."}
-      contact_sheet_columns: {default: 8, description: "Columns of each shard's contact sheet."}
+          roughness: {type: number, minimum: 0, maximum: 1, default: 0.45, description: "Principled BSDF roughness of the skin."}
+          specular: {type: number, minimum: 0, default: 0.5, description: "Principled BSDF specular level of the skin."}
+      hidden_materials: {type: array, items: {type: string}, default: ["M_EyeOcclusion", "M_EyeBlend", "M_EyeLashes"], description: "Materials not rendered: ICT-FaceKit's eye occlusion and blend shells and its eyelash cards, which render as dark bands without their alpha texture."}
+      contact_sheet_columns: {type: integer, minimum: 1, maximum: 64, default: 8, description: "Columns of each shard's contact sheet."}
   evaluate:
     type: object
     additionalProperties: false
