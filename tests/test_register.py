@@ -432,6 +432,7 @@ def test_outputs_written(demo_model, demo_run):
     for key in ("residual_median", "residual_p95", "residual_median_percent", "coverage_face"):
         assert np.isfinite(report[key])
     assert set(report["seconds"]) >= {"rigid", "fit", "refine", "bake"}
+    assert report["gate"]["passed"] and bool(z["gate_passed"]) and len(z["gate_failed"]) == 0
     assert read_image(os.path.join(root, "neutral.png")).shape[1] == 1024
 
 

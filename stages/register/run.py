@@ -14,6 +14,7 @@ from stages.facemodel import FaceModel, load
 from stages.imageio import write_image
 from stages.io import atomic_path, write_text
 
+from .gate import Gate, check_gate, check_on_fail, fit_metrics, pose_metrics
 from .params import DEFAULT_PARAMS, check_params
 from .phases import (
     bake_textures,
@@ -164,6 +165,8 @@ def register_scan(
     neutral_npz=None,
     texture_size: int = 1024,
     params: dict | None = None,
+    gate: dict | None = None,
+    on_fail: str | None = None,
     progress=print,
 ) -> RegistrationResult:
     """Fit the face model to one raw scan and bake its textures into the model's UVs.
@@ -185,11 +188,23 @@ def register_scan(
         Texels per tile edge of the baked textures (0 skips baking).
     params : dict, optional
         Overrides of :data:`DEFAULT_PARAMS`.
+    gate : dict, optional
+        Overrides of the quality gate's thresholds (``registration.gate``,
+        :data:`~stages.register.gate.GATE_DEFAULTS`).
+    on_fail : ``"refuse"`` or ``"warn"``, optional
+        What a failed gate does (``registration.on_fail``; default ``"refuse"``).
     progress : callable
 
     Returns
     -------
     RegistrationResult
+        Its report's ``gate`` entry holds the gate's verdict, metrics and thresholds.
+
+    Raises
+    ------
+    InputError
+        Bad input (named); :class:`~stages.register.gate.RegistrationRejected` (an InputError
+        naming the scan mesh) when the quality gate fails and ``on_fail`` is ``"refuse"``.
 
     Notes
     -----
@@ -199,13 +214,18 @@ def register_scan(
     (:func:`~stages.register.phases.model_fit`), refinement
     (:func:`~stages.register.phases.refine_fit`), bake
     (:func:`~stages.register.phases.bake_textures`) and the report
-    (:func:`~stages.register.phases.registration_report`).
+    (:func:`~stages.register.phases.registration_report`). The quality gate
+    (:mod:`stages.register.gate`) checks the rigid pose and then the finished registration.
     """
     p = check_params(params)
+    thresholds, mode = check_gate(gate), check_on_fail(on_fail)
     inputs = _read_inputs(model, scan_dir, identity_coeffs, neutral_npz, progress)
     scan = inputs.scan
     problem = setup_problem(model, p, inputs.is_neutral, inputs.identity, inputs.offsets)
+    checks = Gate(thresholds, mode, scan.paths["mesh"], progress)
     rigid = rigid_alignment(model, scan, problem, p, progress)
+    base_landmarks = problem.base[model.landmarks]
+    checks.check("rigid", pose_metrics(rigid.pose, base_landmarks, scan.landmarks, problem.diag))
     fit = model_fit(model, scan, problem, rigid, p, progress)
     refined = refine_fit(model, problem, fit, p)
     textures, bake_seconds = bake_textures(
@@ -220,6 +240,26 @@ def register_scan(
     }
     report = registration_report(
         model, scan, problem, rigid, fit, refined, textures, times, p, progress
+    )
+    metrics = fit_metrics(
+        fit.pose,
+        refined.vertices[model.landmarks],
+        scan.landmarks,
+        base_landmarks,
+        report,
+        textures,
+        scan.vertices,
+        refined.vertices[refined.covered],
+        int(refined.covered.sum()),
+        p["covered_distance"] * problem.diag,
+        problem.diag,
+    )
+    checks.check("fit", metrics)
+    report["gate"] = checks.as_dict()
+    progress(
+        "quality gate: passed"
+        if checks.passed
+        else f"quality gate: FAILED ({', '.join(checks.failed)}); outputs are flagged"
     )
     return RegistrationResult(
         vertices=refined.vertices,
@@ -238,6 +278,22 @@ def register_scan(
 
 
 # ---------------------------------------------------------------------- outputs
+def json_safe(obj):
+    """``obj`` with every non-finite float (and numpy scalar or array) made JSON-safe: NaN
+    and infinities become None."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def _splat(img, rows, cols, colours, radius=1):
     """Write colours at pixels (vectorised; later points win), squares of side 2r+1."""
     H, W = img.shape[:2]
@@ -304,8 +360,12 @@ def write_outputs(
     out_report_json,
     out_preview_png,
 ) -> None:
-    """Write the npz, baked textures, report and preview of a registration atomically."""
+    """Write the npz, baked textures, report and preview of a registration atomically.
+
+    The report is strict JSON: non-finite numbers are written as ``null``.
+    """
     T = result.transform
+    gate = result.report.get("gate", {})
     with atomic_path(out_npz) as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(
@@ -323,6 +383,8 @@ def write_outputs(
                 residuals=result.residuals,
                 covered=result.covered,
                 model_name=np.asarray(model.name),
+                gate_passed=np.bool_(gate.get("passed", True)),
+                gate_failed=np.asarray(gate.get("failed", []), dtype=str),
             )
     if out_textures_dir is not None:
         os.makedirs(out_textures_dir, exist_ok=True)
@@ -335,7 +397,8 @@ def write_outputs(
             write_image(os.path.join(d, f"coverage.{tile}.png"), tex["coverage"].astype(np.float32))
             write_image(os.path.join(d, f"edit.{tile}.png"), tex["edit"])
     if out_report_json is not None:
-        write_text(out_report_json, json.dumps(result.report, indent=2) + "\n")
+        text = json.dumps(json_safe(result.report), indent=2, allow_nan=False)
+        write_text(out_report_json, text + "\n")
     if out_preview_png is not None:
         write_image(out_preview_png, preview_image(model, result))
 
@@ -351,6 +414,8 @@ def run_register(
     neutral_npz=None,
     texture_size: int = 1024,
     params: dict | None = None,
+    gate: dict | None = None,
+    on_fail: str | None = None,
     progress=print,
 ) -> RegistrationResult:
     """Register ``scan_dir`` against the model file and write every output.
@@ -360,7 +425,9 @@ def run_register(
     ``[sR | t]``, ``residuals``, ``covered``, ``model_name``); in ``out_textures_dir``
     ``albedo.<tile>.exr``, ``displacement.<tile>.exr``, ``coverage.<tile>.png`` and
     ``edit.<tile>.png`` (the baked edit layer, black without one) per skin tile; the report JSON
-    and the preview PNG.
+    and the preview PNG. The npz also holds ``gate_passed`` and ``gate_failed`` (the quality
+    gate's verdict, see :mod:`stages.register.gate`); a registration the gate refuses writes
+    nothing.
     """
     model = load(model_path)
     result = register_scan(
@@ -369,6 +436,8 @@ def run_register(
         neutral_npz=neutral_npz,
         texture_size=texture_size,
         params=params,
+        gate=gate,
+        on_fail=on_fail,
         progress=progress,
     )
     write_outputs(model, result, out_npz, out_textures_dir, out_report_json, out_preview_png)

@@ -21,7 +21,7 @@ from stages.imageio import read_image
 from stages.mesh import read_mesh
 from stages.mesh.topology import edge_face_counts
 
-__all__ = ["Scan", "find_file", "load_scan", "read_landmarks"]
+__all__ = ["Scan", "check_atlas_uvs", "find_file", "load_scan", "read_landmarks"]
 
 MESH_NAMES = ("scan.obj", "scan.ply", "scan.OBJ", "scan.PLY")
 TEXTURE_EXTENSIONS = (".exr", ".tif", ".tiff", ".png")
@@ -60,6 +60,31 @@ class Scan:
     landmarks: np.ndarray | None = None
     edit: np.ndarray | None = None
     paths: dict = field(default_factory=dict)
+
+
+#: How far (in UV units) a scan UV may lie outside [0, 1] (rounding of an atlas edge).
+UV_TOLERANCE = 1e-3
+
+
+def check_atlas_uvs(uv: np.ndarray, path) -> None:
+    """Refuse UVs (M, 2) outside the scan's own atlas, the unit square of tile 1001.
+
+    The scan's textures are one image over [0, 1]; a UV outside it (an atlas scaled or moved
+    into another UDIM tile) samples the image's clamped border, and the bake comes out black.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    out = ((uv < -UV_TOLERANCE) | (uv > 1 + UV_TOLERANCE)).any(axis=1)
+    if not out.any():
+        return
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    tiles = np.unique(1001 + np.floor(uv[out, 0]) + 10 * np.floor(uv[out, 1])).astype(int)
+    shown = ", ".join(str(t) for t in tiles[:4]) + (", ..." if len(tiles) > 4 else "")
+    raise InputError(
+        f"scan UVs lie outside the atlas [0, 1] of its textures: {int(out.sum())} of {len(uv)} "
+        f"UV corners (u in [{lo[0]:.4g}, {hi[0]:.4g}], v in [{lo[1]:.4g}, {hi[1]:.4g}], UDIM "
+        f"tile(s) {shown}); the albedo and displacement images are the scan's tile 1001",
+        path,
+    )
 
 
 def find_file(folder: str, stem: str, extensions=TEXTURE_EXTENSIONS) -> str:
@@ -130,7 +155,8 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     ------
     InputError
         Missing or unreadable files, a mesh without faces or UVs, non-finite vertices, a
-        non-manifold mesh, malformed landmarks, textures of the wrong channel count.
+        non-manifold mesh, UVs outside the atlas [0, 1], malformed landmarks, textures of the
+        wrong channel count.
     """
     scan_dir = os.fspath(scan_dir)
     if not os.path.isdir(scan_dir):
@@ -164,6 +190,7 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     tris, uv_tris = tris[keep], uv_tris[keep]
     if len(tris) == 0:
         raise InputError("scan mesh has only degenerate triangles", mesh_path)
+    check_atlas_uvs(mesh.uvs[uv_tris.reshape(-1)], mesh_path)
     if check_manifold:
         e, counts = edge_face_counts(tris, len(v))
         over = counts > 2

@@ -29,5 +29,7 @@ rule register_scan:
         scan_dir=scan_dir,
         texture_size=TEXTURE_SIZE,
         params=config["registration"]["params"],
+        gate=config["registration"]["gate"],
+        on_fail=config["registration"]["on_fail"],
     script:
         "../scripts/register_scan.py"

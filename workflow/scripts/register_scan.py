@@ -22,5 +22,7 @@ with stage_run(sm.log[0]) as progress:
         neutral_npz=neutral,
         texture_size=sm.params.texture_size,
         params=sm.params.params,
+        gate=dict(sm.params.gate),
+        on_fail=sm.params.on_fail,
         progress=progress,
     )
