@@ -63,6 +63,20 @@ def defaults(*keys: str) -> dict:
     return _default(section(*keys), ".".join(keys))
 
 
+def merged(defaults_: dict, values, what: str) -> dict:
+    """``defaults_`` updated by the config mapping ``values`` (``None``: the defaults).
+
+    Unknown keys are an :class:`~stages.errors.InputError` naming them and the known ones.
+    """
+    values = dict(values or {})
+    unknown = sorted(set(values) - set(defaults_))
+    if unknown:
+        raise InputError(
+            f"unknown {what} parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(defaults_))}"
+        )
+    return {**copy.deepcopy(defaults_), **values}
+
+
 def from_mapping(cls, values, what: str):
     """A parameters dataclass from a config mapping (``None``: the defaults).
 

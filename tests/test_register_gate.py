@@ -313,7 +313,7 @@ def test_gate_settings():
     assert check_on_fail(None) == "refuse" and check_on_fail("warn") == "warn"
     with pytest.raises(InputError, match="registration.on_fail must be one of refuse, warn"):
         check_on_fail("ignore")
-    with pytest.raises(InputError, match=r"unknown registration.gate key\(s\) \['max_scale'\]"):
+    with pytest.raises(InputError, match=r"unknown registration.gate parameter\(s\) max_scale"):
         check_gate({"max_scale": 2.0})
     with pytest.raises(InputError, match=r"registration.gate.min_face_coverage must be null or"):
         check_gate({"min_face_coverage": 1.5})

@@ -70,7 +70,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from stages.errors import InputError
-from stages.schema import defaults, section
+from stages.schema import defaults, merged, section
 
 from .rigid import Similarity, umeyama
 
@@ -121,14 +121,7 @@ class RegistrationRejected(InputError):
 def check_gate(gate: dict | None) -> dict:
     """Defaults merged with ``gate``; unknown keys or values out of the schema's bounds are an
     InputError naming the key."""
-    gate = dict(gate or {})
-    unknown = sorted(set(gate) - set(GATE_DEFAULTS))
-    if unknown:
-        raise InputError(
-            f"unknown registration.gate key(s) {unknown}; known: {sorted(GATE_DEFAULTS)}"
-        )
-    out = dict(GATE_DEFAULTS)
-    out.update(gate)
+    out = merged(GATE_DEFAULTS, gate, "registration.gate")
     props = section("registration", "gate")["properties"]
     for key, value in out.items():
         if value is None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from stages.errors import InputError
-from stages.schema import defaults
+from stages.schema import defaults, merged
 
 #: Registration parameters; distances are fractions of the face bounding-box diagonal. Their
 #: defaults and meanings are the ``registration.params`` section of the config schema.
@@ -17,14 +17,7 @@ DEFAULT_PARAMS: dict = defaults("registration", "params")
 
 def check_params(params: dict | None) -> dict:
     """Defaults merged with ``params``; unknown keys are an InputError naming them."""
-    params = dict(params or {})
-    unknown = sorted(set(params) - set(DEFAULT_PARAMS))
-    if unknown:
-        raise InputError(
-            f"unknown registration parameter(s) {unknown}; known: {sorted(DEFAULT_PARAMS)}"
-        )
-    out = dict(DEFAULT_PARAMS)
-    out.update(params)
+    out = merged(DEFAULT_PARAMS, params, "registration")
     bounds = out["expression_bounds"]
     if bounds is not None:
         try:
