@@ -61,10 +61,15 @@ def preview_image(model: FaceModel, compression, expansion, size: int, gain: flo
     ``gain`` multiplies the weights for display (clipped to 1): expression tension is often
     a few percent, which would otherwise be nearly black.
     """
+    from stages.report.panels import colour_bar
+
     values = np.clip(gain * np.stack([compression, expansion], 1), 0.0, 1.0)
     tiles = rasterize_vertex_values(model, values, size)
-    panels = [tension_preview(img[..., 0], img[..., 1]) for img, _ in tiles.values()]
-    return np.concatenate(panels, axis=1)
+    panels = np.concatenate(
+        [tension_preview(img[..., 0], img[..., 1]) for img, _ in tiles.values()], axis=1
+    )
+    bar = colour_bar("tension", 1.0 / gain if gain > 0 else 1.0, width=panels.shape[1])
+    return np.concatenate([panels, bar], axis=0)
 
 
 def run_expression(

@@ -291,7 +291,7 @@ def run_graft(
     """
     from stages.io import sha256, staged_writes
     from stages.layout import MAP_NAMES
-    from stages.report.panels import grid, panel
+    from stages.report.panels import colour_bar, grid, panel
 
     progress = progress or (lambda *_: None)
     sel_path = None
@@ -364,7 +364,8 @@ def run_graft(
                 (f"{target} result", panel(previews["result"], preview_size)),
             ]
         ]
-        write_preview_png(stage(preview), grid(rows))
+        bar = colour_bar("signed", scale, "(albedo)", width=preview_size)
+        write_preview_png(stage(preview), grid(rows, [bar]))
         write_text(stage(manifest), json.dumps(doc, indent=2, sort_keys=True) + "\n")
     progress(f"{target}: grafted wrinkle maps from {source} ({len(tiles)} tiles)")
     return doc

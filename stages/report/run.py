@@ -29,6 +29,28 @@ def _training_lines(training) -> list[str]:
     return lines
 
 
+def preview_label(path) -> str:
+    """A figure panel's label from its preview's place in ``results/``: the expression of an
+    atlas preview, the identity of a wrinkle preview, ``variant (shard)`` of a render shard."""
+    parts = os.path.normpath(os.fspath(path)).split(os.sep)
+    if len(parts) >= 3 and parts[-3] == "renders":
+        return f"{parts[-2]} ({parts[-1]})"
+    return parts[-2] if len(parts) >= 2 else parts[-1]
+
+
+def preview_figures(paths, counts: dict) -> dict:
+    """figure -> (paths, labels) from the rule's flat preview inputs and the figures' counts
+    (in the same order)."""
+    out, start = {}, 0
+    for fig, n in counts.items():
+        chunk = list(paths[start : start + int(n)])
+        out[fig] = (chunk, [preview_label(p) for p in chunk])
+        start += int(n)
+    if start != len(paths):
+        raise InputError(f"report: {len(paths)} preview inputs, the figures count {start}")
+    return out
+
+
 def write_report(
     metrics,
     errors,
@@ -111,11 +133,8 @@ def write_report(
     for fig, out in out_figures.items():
         paths, labels = previews.get(fig, ([], []))
         paths = [os.path.join(p, "contact_sheet.png") if os.path.isdir(p) else p for p in paths]
-        write_mosaic(
-            paths,
-            labels,
-            out,
-            height=384 if fig == "renders" else 256,
-            columns=1 if fig == "renders" else 4,
+        height, columns = {"renders": (384, 1), "wrinkles": (320, 1), "graft": (320, 1)}.get(
+            fig, (256, 4)
         )
+        write_mosaic(paths, labels, out, height=height, columns=columns)
         progress(f"figure {fig}: {len(paths)} panels -> {out}")

@@ -22,7 +22,7 @@ from stages.facemodel import FaceModel, load
 from stages.imageio import write_image, write_preview_png
 from stages.io import sha256, staged_writes, write_text
 from stages.layout import MAP_NAMES
-from stages.report.panels import grid, panel
+from stages.report.panels import colour_bar, grid, panel
 from stages.tension import TensionParams
 
 from .aggregate import DEFAULT_BLOCK_ROWS, aggregate_rows, check_temperature
@@ -254,8 +254,12 @@ def run_aggregate(
             identity, expressions, tiles, int(size[0]), temperature, params, outputs,
             inputs if checksums else None, written, progress,
         )  # fmt: skip
-        rows = _aggregate_preview(expressions, tiles, tension_small, maps_small, preview_size)
-        write_preview_png(stage(preview), grid(rows))
+        rows, disp_scale = _aggregate_preview(
+            expressions, tiles, tension_small, maps_small, preview_size
+        )
+        bars = [colour_bar("tension", width=preview_size),
+                colour_bar("signed", disp_scale, "cm", width=preview_size)]  # fmt: skip
+        write_preview_png(stage(preview), grid(rows, bars))
         write_text(stage(manifest), json.dumps(doc, indent=2, sort_keys=True) + "\n")
     progress(f"wrote {len(MAP_NAMES) * len(tiles)} wrinkle maps, {manifest}, {preview}")
     return doc
@@ -486,8 +490,10 @@ def _aggregate_preview(
 
     Returns
     -------
-    list of list of (str, ndarray)
+    rows : list of list of (str, ndarray)
         Labelled panels for :func:`grid`; displacement maps share one signed scale.
+    scale : float
+        That scale (model units at white).
     """
     ps = preview_size
     disp_all = [maps_small[m][t] for m in MAP_NAMES if "displacement" in m for t in tiles]
@@ -499,4 +505,4 @@ def _aggregate_preview(
                 maps_small[m], ps, "rgb" if "albedo" in m else "signed", disp_scale))
             for m in MAP_NAMES
         ],
-    ]  # fmt: skip
+    ], disp_scale  # fmt: skip

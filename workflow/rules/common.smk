@@ -35,6 +35,11 @@ if config["clean"]["coarse_user_mask"] is not None:
     config["clean"]["coarse_user_mask"] = coarse_user_masks(config)
 
 
+#: The report's first category: the headline table, the base-vs-full showcase and the CED of
+#: the headline test set (Snakemake lists categories by name).
+GLANCE = "At a glance"
+
+
 #: A posed expression's name: any scan name but the neutral's.
 POSED_NAME = r"(?!neutral$)[A-Za-z0-9][A-Za-z0-9_\-]*"
 

@@ -111,7 +111,7 @@ rule report:
         html=report(
             "results/evaluation/summary.html",
             caption="../report/tables.rst",
-            category="Metrics",
+            category=GLANCE,
             labels={"table": "all sets, with paired differences to base"},
         ),
         tables=[
@@ -124,7 +124,7 @@ rule report:
             report(
                 f"results/evaluation/ced_{s}.png",
                 caption="../report/ced.rst",
-                category="Metrics",
+                category=GLANCE if s == HEADLINE_SET else "Metrics",
                 labels={"figure": f"CED {s}"},
             )
             for s in TEST_SETS
@@ -154,7 +154,7 @@ rule report:
     params:
         sets=list(TEST_SETS),
         skipped=SKIPPED_SETS,
-        previews=REPORT_PREVIEWS,
+        previews={fig: len(paths) for fig, (paths, _) in REPORT_PREVIEWS.items()},
         train_items=TRAIN_ITEMS,
         test_items=TEST_ITEMS,
     script:

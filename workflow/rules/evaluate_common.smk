@@ -27,6 +27,8 @@ EVAL_ENABLED, EVAL_SKIP, TRAIN_ITEMS, TEST_ITEMS = _evaluation_plan()
 if not EVAL_ENABLED:
     print(f"evaluation skipped: {EVAL_SKIP}", file=sys.stderr)
 TEST_SETS, SKIPPED_SETS = plan_test_sets(EVAL["sets"], VARIANTS, TEST_ITEMS, SIMULATED)
+#: The test set of the report's headline CED: the real-analog set, else the first one.
+HEADLINE_SET = "real_analog" if "real_analog" in TEST_SETS else next(iter(TEST_SETS), None)
 EVAL_MODELS = list(VARIANTS)
 if EVAL["baselines"]["dlib"]:
     _dlib_reason = dlib_available()

@@ -40,7 +40,7 @@ rule render_showcase:
         report(
             "results/report/showcase.png",
             caption="../report/showcase.rst",
-            category="Renders",
+            category=GLANCE,
         ),
     log:
         "logs/render_showcase/showcase.log",

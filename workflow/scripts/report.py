@@ -9,7 +9,7 @@ from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0]) as progress:
-    from stages.report.run import write_report
+    from stages.report.run import preview_figures, write_report
 
     write_report(
         metrics=list(sm.input.metrics),
@@ -17,7 +17,7 @@ with stage_run(sm.log[0]) as progress:
         training=list(sm.input.training),
         sets=list(sm.params.sets),
         skipped=dict(sm.params.skipped),
-        previews={k: (list(v[0]), list(v[1])) for k, v in dict(sm.params.previews).items()},
+        previews=preview_figures(list(sm.input.previews), dict(sm.params.previews)),
         split=(list(sm.params.train_items), list(sm.params.test_items)),
         out_tables=os.path.dirname(sm.output.summary),
         out_figures={k: sm.output[k] for k in ("atlas", "wrinkles", "graft", "renders")},
