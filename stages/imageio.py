@@ -9,7 +9,12 @@ Every texture the pipeline reads or writes goes through :func:`read_image` and
 * alpha is treated as plain data: colour channels are never (un)premultiplied on the way in
   or out, so a packed RGBA mask round-trips exactly;
 * every write is atomic (:func:`stages.io.atomic_path`): a failed write leaves the previous
-  file, if any, untouched and no temporary file behind.
+  file, if any, untouched and no temporary file behind;
+* colour images use the channel names R, G, B, A (OpenImageIO then reads an EXR as
+  scene-linear Rec.709 colour); data images (depth, normals, weights) are written with their
+  own EXR channel names (``channels=``), which OpenImageIO reads without a colour space, and
+  may carry their units and conventions as header attributes (``attributes=``). Readers take
+  the channels by index, in the order written.
 
 Float images that hold NaN or infinity are rejected on read (they would silently poison every
 later filter), and :func:`write_image` refuses to write them.
@@ -214,7 +219,67 @@ def _pick(value, allowed, what: str, ext: str):
 FIXED_DATETIME = "1970:01:01 00:00:00"
 
 
-def write_image(path, array, dtype: str | None = None, compression: str | None = None) -> None:
+#: Header attributes that :func:`write_image` sets itself (``compression`` is an argument).
+_RESERVED_ATTRIBUTES = ("compression", "DateTime", "oiio:UnassociatedAlpha", "oiio:ColorSpace")
+
+
+def _check_header(c: int, ext: str, channels, attributes) -> tuple:
+    """Validated ``(channel names or None, attributes dict)`` of a write."""
+    if channels is not None:
+        if ext != ".exr":
+            raise ValueError(f"channel names are stored in .exr files only, not {ext}")
+        if isinstance(channels, str):
+            channels = (channels,)
+        channels = tuple(str(n) for n in channels)
+        if len(channels) != c:
+            raise ValueError(f"{len(channels)} channel names given for {c} channel(s): {channels}")
+        if len(set(channels)) != c or any(not n for n in channels):
+            raise ValueError(f"channel names must be unique and non-empty, got {channels}")
+    attributes = dict(attributes or {})
+    if attributes and ext != ".exr":
+        raise ValueError(f"header attributes are stored in .exr files only, not {ext}")
+    for key, value in attributes.items():
+        if key in _RESERVED_ATTRIBUTES:
+            raise ValueError(f"header attribute {key!r} is set by write_image itself")
+        if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+            raise ValueError(f"header attribute {key!r} must be a str, int or float, got {value!r}")
+    return channels, attributes
+
+
+def _check_written(path: str, tmp: str, names: tuple, attributes: dict) -> None:
+    """The written header holds ``names`` in that order and every attribute (else ValueError).
+
+    OpenEXR stores channels sorted by name and OpenImageIO reorders them on reading (R, G, B,
+    A first within a layer); names that would come back in another order are refused, since
+    readers take channels by index.
+    """
+    inp = oiio.ImageInput.open(tmp)
+    if inp is None:
+        raise OSError(f"{path}: cannot read back the written header: {oiio.geterror()}")
+    try:
+        spec = inp.spec()
+        got = tuple(spec.channelnames)
+        missing = [k for k in attributes if spec.getattribute(k) is None]
+    finally:
+        inp.close()
+    if got != names:
+        raise ValueError(
+            f"{path}: channel names {names} read back as {got}: OpenEXR keeps channels sorted "
+            "by name, so give the names in an order that sorts the same"
+        )
+    if missing:
+        raise ValueError(f"{path}: header attribute(s) {missing} were not stored")
+
+
+def write_image(
+    path,
+    array,
+    dtype: str | None = None,
+    compression: str | None = None,
+    *,
+    channels=None,
+    attributes: dict | None = None,
+) -> None:
     """Write an image array atomically; the format follows the file extension.
 
     Parameters
@@ -224,7 +289,8 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
         ``.tif`` / ``.tiff``: TIFF.
     array : array_like
         ``(H, W)`` or ``(H, W, C)`` with C in 1..4; row 0 is the top of the image. Channels are
-        named R, G, B, A (a single-channel EXR channel is named ``Y``). Must be finite.
+        named R, G, B, A (a single-channel EXR channel is named ``Y``) unless ``channels``
+        names them. Must be finite.
     dtype : str, optional
         Stored pixel type. ``.exr``: ``'half'`` (default) or ``'float'``. ``.png``: ``'uint8'``
         (default) or ``'uint16'``. ``.tif``: ``'float'`` (default), ``'half'``, ``'uint8'`` or
@@ -233,22 +299,35 @@ def write_image(path, array, dtype: str | None = None, compression: str | None =
         ``.exr``: ``'zip'`` (default), ``'none'``, ``'piz'``, ``'zips'``, ``'rle'``,
         ``'pxr24'``, ``'b44'``, ``'b44a'``, ``'dwaa'``, ``'dwab'``. ``.tif``: ``'zip'``
         (default), ``'lzw'``, ``'none'``. ``.png`` takes none.
+    channels : sequence of str, optional
+        ``.exr`` only: the channel names, one per channel, e.g. ``("Z",)`` or
+        ``("N.X", "N.Y", "N.Z")``. Names other than R, G, B, A mark the image as data:
+        OpenImageIO reads it without a colour space (no ``oiio:ColorSpace``). OpenEXR keeps
+        channels sorted by name; names that would read back in another order are refused.
+    attributes : dict, optional
+        ``.exr`` only: extra header attributes, name -> str, int or float (e.g.
+        ``{"tw:units": "cm (model units)"}``); ``compression``, ``DateTime``,
+        ``oiio:UnassociatedAlpha`` and ``oiio:ColorSpace`` are refused.
 
     Raises
     ------
     ValueError
-        Unsupported extension, shape, dtype or compression, or non-finite values.
+        Unsupported extension, shape, dtype or compression, non-finite values, channel names
+        or attributes that are malformed, not for this format, or not stored as given.
     OSError
         OpenImageIO failed to write the file (the destination is left untouched).
     """
-    _write_hwc(os.fspath(path), _as_hwc(array), dtype, compression)
+    _write_hwc(os.fspath(path), _as_hwc(array), dtype, compression, channels, attributes)
 
 
-def _write_hwc(path: str, a: np.ndarray, dtype, compression) -> None:
+def _write_hwc(
+    path: str, a: np.ndarray, dtype, compression, channels=None, attributes=None
+) -> None:
     """:func:`write_image` of an array :func:`_as_hwc` has already checked."""
     ext = os.path.splitext(path)[1].lower()
     h, w, c = a.shape
     names = _CHANNEL_NAMES[:c]
+    channels, attributes = _check_header(c, ext, channels, attributes)
 
     if ext == ".exr":
         key = _pick(dtype, _EXR_DTYPES, "dtype", ext)
@@ -257,6 +336,8 @@ def _write_hwc(path: str, a: np.ndarray, dtype, compression) -> None:
         pixels = a.astype(np.float32, copy=False)
         if c == 1:
             names = ("Y",)
+        if channels is not None:
+            names = channels
     elif ext == ".png":
         key = _pick(dtype, _PNG_DTYPES, "dtype", ext)
         if compression is not None:
@@ -278,13 +359,15 @@ def _write_hwc(path: str, a: np.ndarray, dtype, compression) -> None:
 
     spec = oiio.ImageSpec(w, h, c, fmt)
     spec.channelnames = names
-    spec.alpha_channel = 3 if c == 4 else -1
+    spec.alpha_channel = 3 if c == 4 and names[3] == "A" else -1
     spec.attribute("oiio:UnassociatedAlpha", 1)
     # a fixed time stamp: OpenImageIO would otherwise write the wall-clock time into EXR and
     # TIFF headers, so identical runs would give files with different checksums
     spec.attribute("DateTime", FIXED_DATETIME)
     if comp is not None:
         spec.attribute("compression", comp)
+    for name, value in attributes.items():
+        spec.attribute(name, value)
 
     pixels = np.ascontiguousarray(pixels)
     with atomic_path(path) as tmp:
@@ -300,6 +383,8 @@ def _write_hwc(path: str, a: np.ndarray, dtype, compression) -> None:
             closed = out.close()
         if not closed:
             raise OSError(f"{path}: cannot finish writing image: {out.geterror()}")
+        if channels is not None or attributes:
+            _check_written(path, tmp, tuple(names), attributes)
 
 
 def linear_to_srgb(x) -> np.ndarray:
@@ -392,11 +477,25 @@ class BackgroundWriter:
         while len(self._futures) > keep:
             self._futures.pop(0).result()
 
-    def write(self, path, array, dtype: str | None = None, compression: str | None = None) -> None:
-        """Queue ``write_image(path, array, dtype, compression)``; checks the array now."""
+    def write(
+        self,
+        path,
+        array,
+        dtype: str | None = None,
+        compression: str | None = None,
+        *,
+        channels=None,
+        attributes: dict | None = None,
+    ) -> None:
+        """Queue ``write_image(path, array, ...)``; checks the array and header now."""
         a = _as_hwc(array)  # bad arrays fail here, in the caller's frame
+        path = os.fspath(path)
+        ext = os.path.splitext(path)[1].lower()
+        _check_header(a.shape[2], ext, channels, attributes)
         self._drain(self._pending - 1)
-        self._futures.append(self._pool.submit(_write_hwc, os.fspath(path), a, dtype, compression))
+        self._futures.append(
+            self._pool.submit(_write_hwc, path, a, dtype, compression, channels, attributes)
+        )
 
     def close(self) -> None:
         """Wait for every queued write; re-raise the first failure."""

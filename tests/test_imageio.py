@@ -393,3 +393,97 @@ def test_importing_stages_turns_numpy_hugepage_advice_off():
     env["NUMPY_MADVISE_HUGEPAGE"] = "1"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.stdout.strip() == "True", out.stderr
+
+
+def _header(path):
+    inp = oiio.ImageInput.open(str(path))
+    assert inp is not None, oiio.geterror()
+    spec = inp.spec()
+    out = tuple(spec.channelnames), {a.name: a.value for a in spec.extra_attribs}
+    inp.close()
+    return out
+
+
+@pytest.mark.parametrize(
+    "names",
+    [("Z",), ("compression", "expansion"), ("N.X", "N.Y", "N.Z"), ("X", "Y", "Z")],
+)
+def test_exr_data_channels_and_attributes(tmp_path, names):
+    """Named data channels: stored as given, in order, with no colour space; attributes kept."""
+    a = _random((5, 7, len(names)), seed=3)
+    path = tmp_path / "data.exr"
+    attrs = {"tw:units": "cm (model units)", "tw:count": 3, "tw:scale": 0.5}
+    write_image(path, a, dtype="float", channels=names, attributes=attrs)
+    got, header = _header(path)
+    assert got == names
+    assert "oiio:ColorSpace" not in header  # data, not colour
+    assert {k: header[k] for k in attrs} == attrs
+    assert header["DateTime"] == imageio.FIXED_DATETIME and header["compression"] == "zip"
+    np.testing.assert_array_equal(read_image(path, channels=len(names)), a)  # by index
+    write_image(tmp_path / "colour.exr", a[..., :1].repeat(3, -1))
+    assert _header(tmp_path / "colour.exr")[1]["oiio:ColorSpace"] == "lin_rec709"  # R, G, B
+
+
+def test_exr_channel_names_that_would_reorder_are_refused(tmp_path):
+    """OpenEXR sorts channels by name: an order that reads back otherwise is an error."""
+    path = tmp_path / "m.exr"
+    write_image(path, np.zeros((2, 2, 2), np.float32))
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match=r"read back as \('compression', 'expansion'\)"):
+        write_image(path, np.zeros((2, 2, 2), np.float32), channels=("expansion", "compression"))
+    assert path.read_bytes() == before and os.listdir(tmp_path) == ["m.exr"]
+
+
+@pytest.mark.parametrize(
+    ("name", "kwargs", "match"),
+    [
+        ("x.exr", {"channels": ("A", "B")}, "2 channel names given for 3"),
+        ("x.exr", {"channels": ("Z", "Z", "Z")}, "unique"),
+        ("x.png", {"channels": ("X", "Y", "Z")}, r"\.exr files only"),
+        ("x.tif", {"attributes": {"tw:units": "cm"}}, r"\.exr files only"),
+        ("x.exr", {"attributes": {"compression": "piz"}}, "set by write_image"),
+        ("x.exr", {"attributes": {"oiio:ColorSpace": "Raw"}}, "set by write_image"),
+        ("x.exr", {"attributes": {"tw:units": ["cm"]}}, "str, int or float"),
+    ],
+)
+def test_bad_channel_names_and_attributes(tmp_path, name, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        write_image(tmp_path / name, np.zeros((2, 2, 3)), **kwargs)
+    from stages.imageio import BackgroundWriter
+
+    with pytest.raises(ValueError, match=match):  # checked in the caller's frame
+        with BackgroundWriter() as out:
+            out.write(tmp_path / name, np.zeros((2, 2, 3)), **kwargs)
+    assert not os.listdir(tmp_path)
+
+
+def test_background_writer_names_channels(tmp_path):
+    from stages.imageio import BackgroundWriter
+
+    with BackgroundWriter() as out:
+        out.write(tmp_path / "n.exr", np.zeros((4, 4, 3)), channels=("N.X", "N.Y", "N.Z"))
+    assert _header(tmp_path / "n.exr")[0] == ("N.X", "N.Y", "N.Z")
+
+
+def test_tension_maps_are_named_data(demo_model, tmp_path):
+    """results/tension_maps EXRs: channels compression, expansion (no colour space)."""
+    from stages.wrinkles import run_tension_maps, tension_map_paths
+
+    w = np.zeros(len(demo_model.expression_names))
+    w[demo_model.expression_index("jawOpen")] = 1.0
+    np.savez(tmp_path / "neutral.npz", vertices=demo_model.vertices())
+    np.savez(tmp_path / "open.npz", vertices=demo_model.vertices(expression=w))
+    outs = tension_map_paths(tmp_path / "tm", ["open"], demo_model.skin_tiles)
+    run_tension_maps(
+        demo_model,
+        tmp_path / "neutral.npz",
+        {"open": tmp_path / "open.npz"},
+        outs,
+        size=16,
+        progress=lambda *_: None,
+    )
+    for path in outs["open"].values():
+        names, header = _header(path)
+        assert names == ("compression", "expansion")
+        assert "oiio:ColorSpace" not in header
+        assert read_image(path, channels=2).max() > 0

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
+import time
 
 import numpy as np
 import pytest
@@ -15,6 +17,10 @@ from stages.facemodel.model import resample_polyline
 from stages.imageio import read_image, write_image
 from stages.render.sampling import image_geometry, vertex_normals
 from stages.render.shard import segmentation
+
+#: Class ids by name (the one class table).
+ID = R.SEGMENTATION_IDS
+EYES = (ID["left_eye"], ID["right_eye"])
 
 ONLY_BLINKS = {"blink_share": 1.0, "wink_share": 0.0, "squint_share": 0.0, "neutral_share": 0.0}
 TINY = {
@@ -79,6 +85,7 @@ def demo_shard(demo_model, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("render_demo")
     tex = make_textures(tmp / "tex", demo_model.skin_tiles)
     cfg = dict(TINY, expression={"blink_share": 0.5, "neutral_share": 0.0})
+    log = []
     res = R.render_shard(
         None,
         {"id000": tex},
@@ -90,8 +97,9 @@ def demo_shard(demo_model, tmp_path_factory):
         seed=3,
         config=cfg,
         model=demo_model,
-        progress=lambda s: None,
+        progress=log.append,
     )
+    res["log"] = log
     return demo_model, R.resolve_config(cfg), tmp / "renders", res
 
 
@@ -289,11 +297,154 @@ def test_segmentation_classes(demo_shard):
     for im in images.values():
         classes = set(np.unique(im["seg"]))
         assert classes <= set(R.SEGMENTATION_CLASSES)
-        assert {0, 1, 4} <= classes  # background, skin, lips
+        assert {ID["background"], ID["skin"], ID["lips"]} <= classes
         assert (
             np.all((im["seg"] == 0) == (im["depth"] == 0))
             or np.mean((im["seg"] == 0) != (im["depth"] == 0)) < 0.01
         )
+
+
+def test_class_table():
+    """One table, ids 0..n-1, eyes and brows split by the subject's side, enough AOV slots."""
+    from stages.render.blender import SEG_AOVS
+
+    assert R.SEGMENTATION_CLASSES == {
+        0: "background",
+        1: "skin",
+        2: "left_brow",
+        3: "right_brow",
+        4: "left_eye",
+        5: "right_eye",
+        6: "lips",
+        7: "mouth interior",
+        8: "neck",
+        9: "hair/other",
+    }
+    assert {ID[n]: n for n in ID} == R.SEGMENTATION_CLASSES
+    for part, (left, right) in R.SIDED_CLASSES.items():
+        assert left == f"left_{part}" and right == f"right_{part}"
+    assert 3 * len(SEG_AOVS) >= len(R.SEGMENTATION_CLASSES)
+
+
+def test_normals_face_pixels_are_skin_brows_and_lips():
+    from stages.evaluate.normals import FACE_CLASSES
+
+    assert sorted(FACE_CLASSES) == sorted(
+        ID[n] for n in ("skin", "left_brow", "right_brow", "lips")
+    )
+
+
+def _header(path):
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(os.fspath(path))
+    assert inp is not None, oiio.geterror()
+    spec = inp.spec()
+    out = tuple(spec.channelnames), {a.name: a.value for a in spec.extra_attribs}, spec.format
+    inp.close()
+    return out
+
+
+def test_shard_exrs_are_named_data_with_units(demo_shard):
+    """Depth: channel Z (float), normals: N.X N.Y N.Z; no colour space; units in the header."""
+    import OpenImageIO as oiio
+
+    _, _, out, res = demo_shard
+    d = out / "full" / "1"
+    names, attrs, fmt = _header(d / "000003_depth.exr")
+    assert names == ("Z",) and fmt == oiio.FLOAT
+    assert attrs["tw:units"] == "cm (model units)"
+    assert attrs["tw:convention"].startswith("camera-space depth z; OpenCV camera space: x right")
+    assert "oiio:ColorSpace" not in attrs
+    names, attrs, _ = _header(d / "000003_normal.exr")
+    assert names == ("N.X", "N.Y", "N.Z")
+    assert attrs["tw:units"] == "unit vector"
+    assert "x right, y down, z forward" in attrs["tw:convention"]
+    assert "oiio:ColorSpace" not in attrs
+    normal = read_image(d / "000003_normal.exr")  # by index, in the order written
+    assert normal.shape[-1] == 3 and np.all(normal[..., 2] < 0.3)  # N.Z: faces the camera
+    with open(d / "manifest.json") as fh:
+        manifest = json.load(fh)
+    assert manifest["classes"] == {str(k): n for k, n in R.SEGMENTATION_CLASSES.items()}
+    assert "subject's own left" in manifest["class_sides"]
+    assert manifest["device"] == "CPU" == manifest["config"]["device"] == res["device"]
+
+
+def test_shard_log_names_the_shard_one_way_with_eta(demo_shard):
+    """Every line names the shard as the scatter item does; image lines carry time and ETA."""
+    log = demo_shard[3]["log"]
+    assert all(line.startswith("render shard 2-of-3: ") for line in log), log
+    assert "device CPU" in log[0]
+    images = [line for line in log if ": image " in line]
+    assert len(images) == 6  # 3 images x 2 variants
+    line = re.compile(
+        r"image [1-3]/3 (base|full) \(index [3-5], id000, \w+\) \d+\.\d\d s "
+        r"\(mean \d+\.\d\d s, ETA \d+:\d\d:\d\d\)$"
+    )
+    assert all(line.search(m) for m in images), images
+    assert images[-1].endswith("ETA 0:00:00)")
+    assert re.search(r"6 renders in \d+\.\d s \(\d+\.\d\d s each", log[-1]), log[-1]
+
+
+def test_shard_log_names_the_shard_after_a_warning():
+    from stages.render.blender import NO_GPU_WARNING
+    from stages.render.shard import _shard_log
+
+    lines = []
+    log = _shard_log(lines.append, "1-of-2")
+    log(NO_GPU_WARNING)
+    log("scene built")
+    assert lines == [
+        "warning: render shard 1-of-2: " + NO_GPU_WARNING.removeprefix("warning: "),
+        "render shard 1-of-2: scene built",
+    ]
+
+
+def test_render_clock():
+    from stages.render.shard import RenderClock, clock
+
+    assert clock(3725.4) == "1:02:05" and clock(0) == "0:00:00"
+    c = RenderClock(4, start=10.0)  # the mean is wall time per render, preparation included
+    assert c.tick(2.0, now=12.5) == "2.00 s (mean 2.50 s, ETA 0:00:08)"
+    assert c.tick(3.0, now=16.0) == "3.00 s (mean 3.00 s, ETA 0:00:06)"
+    c.tick(3.0, now=19.0)
+    assert c.tick(3.0, now=22.0).endswith("ETA 0:00:00)")
+    assert RenderClock(3601, start=0.0).tick(0.5, now=1.0).endswith("ETA 1:00:00)")
+    assert RenderClock(2).start <= time.perf_counter()  # starts now by default
+
+
+def test_left_and_right_are_the_subjects(demo_model, tmp_path):
+    """Frontal view: the subject's left eye and brow (iBUG 42-47, 22-26) are on the image's
+    right and are classed left_eye / left_brow; the right ones (36-41, 17-21) the mirror."""
+    tex = make_textures(tmp_path / "tex", demo_model.skin_tiles, size=16)
+    out, view = frontal_renders(demo_model, tex, {"open": {}}, ["base"], size=96, samples=4)
+    seg = segmentation(out[("open", "base")]["seg"])
+    world = (demo_model.vertices()[demo_model.landmarks] - view["centre"]) @ view["rotation"].T
+    uv = R.project(world, view["world_to_camera"], view["K"])[0]
+    cols = np.arange(seg.shape[1])[None].repeat(seg.shape[0], 0)
+    parts = {
+        "right_eye": range(36, 42),
+        "left_eye": range(42, 48),
+        "right_brow": range(17, 22),
+        "left_brow": range(22, 27),
+    }
+    for name, idx in parts.items():
+        side, part = name.split("_")
+        other = f"{'right' if side == 'left' else 'left'}_{part}"
+        px = uv[list(idx)]
+        assert (seg == ID[name]).sum() >= 10, name
+        if side == "left":  # the subject's left: the image's right
+            assert px[:, 0].mean() > seg.shape[1] / 2, name
+            assert cols[seg == ID[name]].mean() > cols[seg == ID[other]].mean(), name
+        if part == "eye":  # the eye's centre shows its eyeball
+            x, y = px.mean(0).astype(int)
+            assert seg[y, x] == ID[name], (name, seg[y - 1 : y + 2, x - 1 : x + 2])
+        else:  # brow pixels around the brow's landmarks are of that side only
+            near = np.zeros(seg.shape, bool)
+            for x, y in px.astype(int):
+                near[max(y - 3, 0) : y + 4, max(x - 3, 0) : x + 4] = True
+            assert (seg[near] == ID[name]).sum() >= 5, name
+            assert not (seg[near] == ID[other]).any(), name
 
 
 def test_ict_geometry_blink_and_eyes(ict_shard):
@@ -313,8 +464,8 @@ def test_ict_geometry_blink_and_eyes(ict_shard):
             box = im["seg"][max(y0, 0) : y1 + 1, max(x0, 0) : x1 + 1]
             # ICT's closed lids keep a seam; through its clear tear film a pixel or two of
             # eyeball may show at this size
-            assert np.mean(box == 3) < 0.1, np.mean(box == 3)
-        assert {1, 7} <= set(np.unique(im["seg"]))
+            assert np.mean(np.isin(box, EYES)) < 0.1, np.mean(np.isin(box, EYES))
+        assert {ID["skin"], ID["hair/other"]} <= set(np.unique(im["seg"]))
 
 
 def test_ict_open_eyes_show_eyes(ict_model, tmp_path):
@@ -346,8 +497,8 @@ def test_ict_open_eyes_show_eyes(ict_model, tmp_path):
     )
     _, images = load_shard(tmp_path / "r" / "base" / "0")
     seg = images[0]["seg"]
-    assert (seg == 3).sum() >= 10  # sclera/iris visible when the eyes are open
-    assert (seg == 5).sum() >= 0
+    for eye in EYES:
+        assert (seg == eye).sum() >= 5  # sclera/iris of each eye visible when they are open
 
 
 # ------------------------------------------------------------------------------ bad input
@@ -454,6 +605,97 @@ def test_render_speed_settings_reach_blender():
         assert bpy.context.scene.cycles.denoising_quality == "FAST"
     finally:
         scene.close()
+
+
+class _Device:
+    def __init__(self, name, kind):
+        self.name, self.type, self.use = name, kind, False
+
+
+class _CyclesPrefs:
+    """The Cycles add-on preferences that :func:`pick_gpu` uses, with given devices."""
+
+    def __init__(self, devices, built=("CUDA", "OPTIX", "HIP")):
+        self.devices, self._built, self._type = devices, built, "NONE"
+
+    @property
+    def compute_device_type(self):
+        return self._type
+
+    @compute_device_type.setter
+    def compute_device_type(self, value):
+        if value not in ("NONE", *self._built):  # bpy: a backend not built in is no enum item
+            raise TypeError(f'enum "{value}" not found')
+        self._type = value
+
+    def get_devices_for_type(self, kind):  # as Cycles: the backend's devices, then the CPU
+        found = [d for d in self.devices if d.type == kind]
+        return found + [d for d in self.devices if d.type == "CPU"] if found else []
+
+
+def test_gpu_backend_preference():
+    """OptiX before CUDA before HIP; only the chosen backend's devices are used."""
+    from stages.render.blender import pick_gpu
+
+    cpu, cuda, optix = _Device("Xeon", "CPU"), _Device("H100", "CUDA"), _Device("H100", "OPTIX")
+    prefs = _CyclesPrefs([cpu, cuda, optix])
+    assert pick_gpu(prefs) == ("OPTIX", ["H100"]) and prefs.compute_device_type == "OPTIX"
+    assert optix.use and not cuda.use and not cpu.use
+    prefs = _CyclesPrefs([cpu, cuda, optix], built=("CUDA", "HIP"))  # a Blender without OptiX
+    assert pick_gpu(prefs) == ("CUDA", ["H100"]) and cuda.use and not optix.use
+    assert pick_gpu(_CyclesPrefs([cpu, _Device("MI300", "HIP")])) == ("HIP", ["MI300"])
+    prefs = _CyclesPrefs([_Device("Xeon", "CPU")])
+    assert pick_gpu(prefs) is None and prefs.compute_device_type == "NONE"
+
+
+def _quad_scene(cfg, log):
+    from stages.render import blender
+
+    quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
+    uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
+    return blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg, log=log)
+
+
+def test_render_device_cpu_by_default_and_gpu_falls_back():
+    """CPU by default; GPU takes a GPU when Blender finds one, else warns and renders on the CPU."""
+    import bpy
+
+    from stages.render.blender import NO_GPU_WARNING
+
+    tiny = {"resolution": 16, "samples": 1, "denoise": False}
+    log = []
+    scene = _quad_scene(R.resolve_config(tiny), log.append)
+    try:
+        assert scene.device == "CPU" and bpy.context.scene.cycles.device == "CPU" and not log
+    finally:
+        scene.close()
+    scene = _quad_scene(R.resolve_config(dict(tiny, device="GPU")), log.append)
+    try:
+        if scene.device == "CPU":  # no GPU here
+            assert log == [NO_GPU_WARNING], log
+            assert bpy.context.scene.cycles.device == "CPU"
+        else:
+            assert bpy.context.scene.cycles.device == "GPU"
+            assert log == [f"rendering on {scene.device}"], log
+        assert scene.render()["rgb"].shape == (16, 16, 3)
+    finally:
+        scene.close()
+
+
+def test_render_device_config_key():
+    import jsonschema
+
+    from stages.schema import section
+
+    schema = section("render")
+    assert schema["properties"]["device"]["enum"] == ["CPU", "GPU"]
+    assert R.DEFAULTS["device"] == "CPU" == R.resolve_config({})["device"]
+    assert R.resolve_config({"device": "GPU"})["device"] == "GPU"
+    jsonschema.validate({"device": "GPU"}, schema)
+    with pytest.raises(jsonschema.ValidationError, match="'CUDA' is not one of"):
+        jsonschema.validate({"device": "CUDA"}, schema)
+    with pytest.raises(InputError, match="device must be CPU or GPU, got 'CUDA'"):
+        R.resolve_config({"device": "CUDA"})
 
 
 # ------------------------------------------------------------------------ wrinkle blend
@@ -658,13 +900,15 @@ def test_material_styles_of_eye_and_mouth_parts():
     from stages.render.blender_styles import is_clear, other_material_style
 
     for name in ("M_EyeSclera", "M_ScleraLeft", "M_EyeIris", "M_IrisRight", "M_EyePupil"):
-        assert other_material_style(name)[2] == 3, name  # eyes
+        assert other_material_style(name)[2] == "eye", name  # left or right by position
     assert max(other_material_style("M_EyePupil")[0]) < 0.02  # near black
     assert min(other_material_style("M_EyeSclera")[0]) > 0.5  # white of the eye
     iris = other_material_style("M_EyeIris")[0]
     assert max(iris) < 0.3 and iris != other_material_style("M_EyePupil")[0]
-    assert other_material_style("M_MouthInterior")[2] == 5  # mouth interior
-    assert other_material_style("M_Teeth")[2] == 5
+    assert other_material_style("M_MouthInterior")[2] == "mouth interior"
+    assert other_material_style("M_Teeth")[2] == "mouth interior"
+    assert other_material_style("M_EyeLashes")[2] == "hair/other"
+    assert other_material_style("M_Unknown")[2] == "hair/other"
     assert is_clear("M_LacrimalFluid") and not is_clear("M_EyeSclera")
 
 
@@ -723,15 +967,18 @@ def test_ict_open_eye_shows_iris_and_pupil_closed_eye_shows_lid(ict_model, tmp_p
             (x0, y0), (x1, y1) = np.floor(uv.min(0)).astype(int), np.ceil(uv.max(0)).astype(int)
             box = (slice(y0, y1 + 1), slice(x0, x1 + 1))
             near = (slice(py - 1, py + 2), slice(px - 1, px + 2))
+            # side "L" is the subject's left (+x): its eyeball is class left_eye
+            eye = ID["left_eye" if side == "L" else "right_eye"]
             if state == "open":
-                assert seg[py, px] == 3, (side, seg[near])
+                assert seg[py, px] == eye, (side, seg[near])
                 assert lum[near].min() < 0.06, (side, lum[near])  # the pupil (and a faint gloss)
-                white = (seg[box] == 3) & (lum[box] > 0.25)
+                white = (seg[box] == eye) & (lum[box] > 0.25)
                 assert white.sum() >= 5, side  # the sclera beside the iris
             else:
-                assert seg[py, px] == 1, (side, seg[near])
-                assert np.mean(seg[box] == 3) < 0.05, side  # the lid covers the eye
-                assert np.mean(seg[box] == 1) > 0.9, side  # skin, no lash strips over the lid
+                assert seg[py, px] == ID["skin"], (side, seg[near])
+                assert np.mean(np.isin(seg[box], EYES)) < 0.05, side  # the lid covers the eye
+                # skin, no lash strips over the lid
+                assert np.mean(seg[box] == ID["skin"]) > 0.9, side
                 assert np.mean(lum[box] < 0.08) < 0.1, side  # no dark band over the lid
 
 

@@ -64,7 +64,7 @@ __all__ = [
 #: Checkpoint format tag.
 FORMAT = "tension-wrinkles/normals-unet/1"
 #: Segmentation classes that count as face pixels (skin, brows, lips).
-FACE_CLASSES = (1, 2, 4)
+FACE_CLASSES = (1, 2, 3, 6)  # skin, left_brow, right_brow, lips (stages.render.config)
 #: Compression weight from which a face pixel is a wrinkle pixel.
 WRINKLE_WEIGHT = 0.3
 #: Angular thresholds (degrees) of the "within" shares.

@@ -11,8 +11,9 @@ Public API
 * :func:`render_shard` -- the Snakemake entry point (see :mod:`stages.render.shard` for the
   output layout).
 * :func:`sample_params` -- the per-image random parameters, deterministic in (seed, index).
-* :func:`resolve_config`, :data:`DEFAULTS`, :data:`VARIANTS`, :data:`SEGMENTATION_CLASSES`,
-  :func:`available_hdris`.
+* :func:`resolve_config`, :data:`DEFAULTS`, :data:`VARIANTS`, :func:`available_hdris`.
+* :data:`SEGMENTATION_CLASSES` (id -> name, the one class table; ``left_*``/``right_*`` from
+  the subject's view), :data:`SEGMENTATION_IDS` (name -> id), :data:`SIDED_CLASSES`.
 * Camera helpers: :func:`look_at_camera`, :func:`world_to_camera`, :func:`intrinsics`,
   :func:`project`.
 """
@@ -22,6 +23,8 @@ from __future__ import annotations
 from stages.render.config import (
     DEFAULTS,
     SEGMENTATION_CLASSES,
+    SEGMENTATION_IDS,
+    SIDED_CLASSES,
     TEXTURE_KINDS,
     VARIANTS,
     available_hdris,
@@ -39,6 +42,8 @@ from stages.render.sampling import (
 __all__ = [
     "DEFAULTS",
     "SEGMENTATION_CLASSES",
+    "SEGMENTATION_IDS",
+    "SIDED_CLASSES",
     "STAGE_ID",
     "TEXTURE_KINDS",
     "VARIANTS",

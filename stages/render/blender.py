@@ -16,14 +16,54 @@ import numpy as np
 
 from stages.render import blender_styles as styles
 from stages.render.blender_styles import other_material_style  # noqa: F401
+from stages.render.config import SEGMENTATION_CLASSES
 
-#: Colour AOVs that carry the one-hot segmentation (3 classes per AOV).
-SEG_AOVS = ("seg_a", "seg_b", "seg_c")
+#: Colour AOVs that carry the one-hot segmentation (3 classes per AOV, class ``3 a + k`` in
+#: channel ``k`` of AOV ``a``), enough for every class of the table.
+SEG_AOVS = tuple(f"seg_{chr(ord('a') + a)}" for a in range(-(-len(SEGMENTATION_CLASSES) // 3)))
 WEIGHT_AOV = "wrinkle"
+
+#: Cycles GPU backends that ``render.device: GPU`` asks for, in order of preference.
+GPU_BACKENDS = ("OPTIX", "CUDA", "HIP")
+#: The line logged when ``render.device: GPU`` finds no GPU.
+NO_GPU_WARNING = (
+    "warning: render.device is GPU but Blender finds no OptiX, CUDA or HIP device; "
+    "rendering on the CPU"
+)
 
 
 def _reset():
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def pick_gpu(prefs, backends=GPU_BACKENDS):
+    """Enable the devices of the first backend that has one; ``(backend, names)`` or None.
+
+    Parameters
+    ----------
+    prefs : the Cycles add-on preferences
+        ``bpy.context.preferences.addons["cycles"].preferences``.
+    backends : sequence of str
+        Backends to try, in order; one this Blender is built without is skipped.
+
+    Returns
+    -------
+    (str, list of str) or None
+        The backend and the names of its devices, now the only devices in use; None (and
+        compute device type ``NONE``) when no backend has a device.
+    """
+    for backend in backends:
+        try:
+            prefs.compute_device_type = backend
+        except TypeError:  # not built into this Blender
+            continue
+        found = [d for d in prefs.get_devices_for_type(backend) if d.type == backend]
+        if found:
+            for d in prefs.devices:
+                d.use = d.type == backend
+            return backend, [d.name for d in found]
+    prefs.compute_device_type = "NONE"
+    return None
 
 
 def _socket(sockets, identifier: str):
@@ -64,14 +104,23 @@ class Scene:
         ``"cornea"`` (a sclera that is clear cornea inside the limbus), ``"iris_pupil"``
         (an iris with a pupil inside :data:`~stages.render.blender_styles.PUPIL_DEG`) or
         ``"clear"`` (a tear film: clear and glossy, no segmentation class of its own);
-        ``style`` is ``(colour, roughness, class)`` for the non-skin kinds. The eye kinds read
+        ``style`` is ``(colour, roughness, part)`` for the non-skin kinds (the class comes from
+        ``face_classes``, so ``part`` is not used here). The eye kinds read
         the ``eye_angle`` vertex attribute (:func:`stages.render.eyes.eye_shading`).
     face_classes : (F,) int
-        Segmentation class of every skin face (other faces use their material's class).
+        Segmentation class of every face (:data:`~stages.render.config.SEGMENTATION_CLASSES`;
+        a clear film shows the class behind it).
     config : dict
         Resolved render config.
     vertex_attributes : dict of str -> (V,) float, optional
         Static per-vertex float attributes (``eye_angle``).
+    log : callable, optional
+        Receives the GPU in use, or :data:`NO_GPU_WARNING` (``device: GPU`` only).
+
+    Attributes
+    ----------
+    device : str
+        What Cycles renders on: ``"CPU"`` or ``"GPU (<backend>: <device names>)"``.
     """
 
     def __init__(
@@ -84,9 +133,11 @@ class Scene:
         face_classes,
         config,
         vertex_attributes=None,
+        log=print,
     ):
         _reset()
         self.config = config
+        self._log = log
         self.scene = bpy.context.scene
         self._tmp = tempfile.mkdtemp(prefix="render-")
         self._images = {}
@@ -117,7 +168,7 @@ class Scene:
     def _setup_render(self):
         cfg, s = self.config, self.scene
         s.render.engine = "CYCLES"
-        s.cycles.device = "CPU"
+        self.device = self._select_device(cfg.get("device", "CPU"))
         s.cycles.samples = int(cfg["samples"])
         s.cycles.use_adaptive_sampling = False
         s.cycles.use_denoising = bool(cfg["denoise"])
@@ -147,6 +198,20 @@ class Scene:
         st.file_format = "OPEN_EXR_MULTILAYER"
         st.color_depth = "32"
         st.exr_codec = "ZIP"
+
+    def _select_device(self, wanted: str) -> str:
+        """Set Cycles' device: the CPU, or for ``GPU`` the first of :data:`GPU_BACKENDS`."""
+        s = self.scene
+        if wanted == "GPU":
+            found = pick_gpu(bpy.context.preferences.addons["cycles"].preferences)
+            if found is not None:
+                s.cycles.device = "GPU"
+                device = f"GPU ({found[0]}: {', '.join(found[1])})"
+                self._log(f"rendering on {device}")
+                return device
+            self._log(NO_GPU_WARNING)
+        s.cycles.device = "CPU"
+        return "CPU"
 
     def _build_mesh(self, polygons, corner_uvs, n_vertices, face_materials, face_classes):
         indices, offsets = (np.asarray(a, dtype=np.int32) for a in polygons)
@@ -206,7 +271,7 @@ class Scene:
         return outs
 
     def _other_material(self, name, style, kind="other"):
-        colour, roughness, klass = style
+        colour, roughness, _ = style
         mat = bpy.data.materials.new(name)
         nt = mat.node_tree
         nodes, links = nt.nodes, nt.links
@@ -250,8 +315,11 @@ class Scene:
             links.new(surface, nodes["Material Output"].inputs["Surface"])
         if kind == "clear":  # the surface behind gives the pixel's class
             self._onehot(nt, klass=-1)
-        else:
-            self._onehot(nt, klass=klass)
+        else:  # the face's class: one material may cover both eyes
+            cls = nodes.new("ShaderNodeAttribute")
+            cls.attribute_type = "GEOMETRY"
+            cls.attribute_name = "seg_class"
+            self._onehot(nt, value_socket=cls.outputs["Fac"])
         w = nodes.new("ShaderNodeOutputAOV")
         w.aov_name = WEIGHT_AOV
         w.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
@@ -451,7 +519,7 @@ class Scene:
         """Render the current state; returns ``{'rgb', 'depth', 'normal', 'seg', 'weights'}``.
 
         ``rgb`` (H, W, 3) linear, ``depth`` (H, W) Cycles Z, ``normal`` (H, W, 3) world space,
-        ``seg`` (H, W, 9) one-hot class coverage, ``weights`` (H, W, 2) compression and
+        ``seg`` (H, W, 3 * len(SEG_AOVS)) one-hot class coverage (channel = class id), ``weights`` (H, W, 2) compression and
         expansion. Row 0 is the top of the image.
         """
         import OpenImageIO as oiio

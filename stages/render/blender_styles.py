@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
-#: name fragment -> (base colour (linear RGB), roughness, segmentation class); first match
-#: wins, so the specific parts come before the generic ``eye`` and ``mouth``.
+#: name fragment -> (base colour (linear RGB), roughness, segmentation part); first match
+#: wins, so the specific parts come before the generic ``eye`` and ``mouth``. A part is a
+#: class name of :data:`~stages.render.config.SEGMENTATION_CLASSES` or a sided part of
+#: :data:`~stages.render.config.SIDED_CLASSES` (``eye``, ``brow``: the side of each face picks
+#: the class, :func:`stages.render.shard.face_classes`).
 _STYLES = {
-    "sclera": ((0.75, 0.72, 0.68), 0.15, 3),
-    "iris": ((0.12, 0.07, 0.04), 0.1, 3),
-    "pupil": ((0.008, 0.007, 0.006), 0.05, 3),
-    "lacrimal": ((0.8, 0.55, 0.5), 0.05, 3),
-    "teeth": ((0.8, 0.77, 0.68), 0.3, 5),
-    "gums": ((0.45, 0.1, 0.1), 0.35, 5),
-    "tongue": ((0.45, 0.1, 0.1), 0.35, 5),
-    "mouth": ((0.3, 0.05, 0.05), 0.5, 5),
-    "lash": ((0.02, 0.015, 0.01), 0.5, 7),
-    "brow": ((0.05, 0.03, 0.02), 0.6, 2),
-    "eye": ((0.7, 0.7, 0.7), 0.1, 3),
+    "sclera": ((0.75, 0.72, 0.68), 0.15, "eye"),
+    "iris": ((0.12, 0.07, 0.04), 0.1, "eye"),
+    "pupil": ((0.008, 0.007, 0.006), 0.05, "eye"),
+    "lacrimal": ((0.8, 0.55, 0.5), 0.05, "eye"),
+    "teeth": ((0.8, 0.77, 0.68), 0.3, "mouth interior"),
+    "gums": ((0.45, 0.1, 0.1), 0.35, "mouth interior"),
+    "tongue": ((0.45, 0.1, 0.1), 0.35, "mouth interior"),
+    "mouth": ((0.3, 0.05, 0.05), 0.5, "mouth interior"),
+    "lash": ((0.02, 0.015, 0.01), 0.5, "hair/other"),
+    "brow": ((0.05, 0.03, 0.02), 0.6, "brow"),
+    "eye": ((0.7, 0.7, 0.7), 0.1, "eye"),
 }
 
 #: Name fragments of clear, wet films (tear meniscus, a separate cornea): rendered as a clear
@@ -36,12 +39,12 @@ CORNEA_ROUGHNESS = 0.03
 
 
 def other_material_style(name: str):
-    """(base colour, roughness, segmentation class) of a non-skin material, by name."""
+    """(base colour, roughness, segmentation part) of a non-skin material, by name."""
     low = name.lower()
     for key, style in _STYLES.items():
         if key in low:
             return style
-    return ((0.5, 0.5, 0.5), 0.5, 7)
+    return ((0.5, 0.5, 0.5), 0.5, "hair/other")
 
 
 def is_clear(name: str) -> bool:
@@ -51,5 +54,5 @@ def is_clear(name: str) -> bool:
 
 
 def pupil_style():
-    """(base colour, roughness, segmentation class) of a pupil."""
+    """(base colour, roughness, segmentation part) of a pupil."""
     return _STYLES["pupil"]

@@ -23,17 +23,38 @@ VARIANTS = {
     "full": (1.0, 1.0),
 }
 
-#: Segmentation classes written to ``*_seg.png`` (uint8 per pixel).
+#: Segmentation classes written to ``*_seg.png`` (one uint8 class id per pixel): id -> name.
+#: The one table of class ids: the renderer assigns them from it, every shard manifest lists it
+#: (``"classes"``) and readers look ids up by name (:data:`SEGMENTATION_IDS`).
+#:
+#: ``left_*`` and ``right_*`` are the **subject's** left and right, as in the model's ``_L`` /
+#: ``_R`` names and the iBUG landmarks (the subject's right eye is landmarks 36-41, the left
+#: 42-47): in a frontal render the subject's left eye and brow are on the image's right. Eyes are
+#: the eyeballs (sclera, iris, pupil); the lids are skin, the lashes ``hair/other``. The face
+#: models have no ear region (the demo head has no ears; ICT-FaceKit's lie in its head-and-neck
+#: part), so there are no ear classes: ears are ``hair/other``, like the rest of the head
+#: outside the face and neck.
 SEGMENTATION_CLASSES = {
     0: "background",
     1: "skin",
-    2: "brows",
-    3: "eyes",
-    4: "lips",
-    5: "mouth interior",
-    6: "neck",
-    7: "hair/other",
+    2: "left_brow",
+    3: "right_brow",
+    4: "left_eye",
+    5: "right_eye",
+    6: "lips",
+    7: "mouth interior",
+    8: "neck",
+    9: "hair/other",
 }
+
+#: Class name -> id (:data:`SEGMENTATION_CLASSES` inverted).
+SEGMENTATION_IDS = {name: k for k, name in SEGMENTATION_CLASSES.items()}
+
+#: Parts with a class per side: part -> (the subject's left class, the subject's right class).
+SIDED_CLASSES = {"brow": ("left_brow", "right_brow"), "eye": ("left_eye", "right_eye")}
+
+#: Compute devices of ``render.device``.
+DEVICES = ("CPU", "GPU")
 
 #: Texture kinds of a textured identity: ``identity_textures[name][kind][tile] -> path``.
 TEXTURE_KINDS = (
@@ -109,8 +130,8 @@ def resolve_config(config: dict | None) -> dict:
     Raises
     ------
     InputError
-        Unknown key, resolution <= 0, samples <= 0, a bad range, an unknown HDRI name or an
-        unknown displacement method.
+        Unknown key, resolution <= 0, samples <= 0, a bad range, an unknown HDRI name, an
+        unknown displacement method or a device other than CPU and GPU.
     """
     cfg = _merge(DEFAULTS, config or {}, "")
     res = cfg["resolution"]
@@ -138,6 +159,8 @@ def resolve_config(config: dict | None) -> dict:
             f"{cfg['denoise_quality']!r}"
         )
     cfg["denoise_quality"] = str(cfg["denoise_quality"]).upper()
+    if cfg["device"] not in DEVICES:
+        raise InputError(f"render config device must be CPU or GPU, got {cfg['device']!r}")
     wmr = cfg["lighting"]["world_map_resolution"]
     if isinstance(wmr, bool) or int(wmr) != wmr or int(wmr) < 0:
         raise InputError(

@@ -4,11 +4,14 @@ Output layout (one folder per variant and shard, written atomically)::
 
     <out_dir>/<variant>/<shard>/
         000123.png               RGB render, 8-bit sRGB
-        000123_depth.exr         (H, W) float: camera-space depth z (cm); 0 = background
-        000123_normal.exr        (H, W, 3) half: unit normals in OpenCV camera space
-                                 (x right, y down, z forward; facing the camera = negative z);
-                                 0 = background
-        000123_seg.png           (H, W) uint8 classes (manifest.json "classes")
+        000123_depth.exr         (H, W) float, channel Z: camera-space depth z (cm, model
+                                 units); 0 = background
+        000123_normal.exr        (H, W, 3) half, channels N.X, N.Y, N.Z: unit normals in
+                                 OpenCV camera space (x right, y down, z forward; facing the
+                                 camera = negative z); 0 = background
+        000123_seg.png           (H, W) uint8 classes (manifest.json "classes", from
+                                 stages.render.config.SEGMENTATION_CLASSES; left/right are
+                                 the subject's own)
         000123_landmarks.json    68 landmarks and eyelid polylines: pixel (x, y), depth,
                                  visibility; camera intrinsics K and world_to_camera
         000123_weights.npz       per-vertex compression / expansion (V,) and their image
@@ -16,6 +19,10 @@ Output layout (one folder per variant and shard, written atomically)::
         metadata.csv             one row per image: every sampled parameter
         contact_sheet.png        thumbnails of the shard's renders
         manifest.json            classes, conventions, variant, config, model
+
+The depth and normal EXRs are data, not colour: their channel names carry no colour space
+(:data:`DEPTH_EXR`, :data:`NORMAL_EXR`) and their headers hold string attributes
+``tw:units`` and ``tw:convention``. Readers take the channels by index, in the order above.
 
 Image indices of shard ``k`` are ``k * images_per_shard + (0 .. images_per_shard - 1)``; every
 draw depends on ``(seed, index)`` only, so outputs do not depend on how many shards run.
@@ -35,6 +42,8 @@ import numpy as np
 from stages.errors import InputError
 from stages.render.config import (
     SEGMENTATION_CLASSES,
+    SEGMENTATION_IDS,
+    SIDED_CLASSES,
     TEXTURE_KINDS,
     VARIANTS,
     available_hdris,
@@ -44,6 +53,25 @@ from stages.render.config import (
 from stages.render.sampling import image_geometry, project, sample_params
 
 EYELIDS = ("upper_L", "lower_L", "upper_R", "lower_R")
+
+#: Camera convention of every geometric output (manifest, EXR headers).
+CAMERA_CONVENTION = "OpenCV camera space: x right, y down, z forward"
+#: :func:`stages.imageio.write_image` header of ``_depth.exr``.
+DEPTH_EXR = {
+    "channels": ("Z",),
+    "attributes": {
+        "tw:units": "cm (model units)",
+        "tw:convention": f"camera-space depth z; {CAMERA_CONVENTION}; 0 = background",
+    },
+}
+#: :func:`stages.imageio.write_image` header of ``_normal.exr``.
+NORMAL_EXR = {
+    "channels": ("N.X", "N.Y", "N.Z"),
+    "attributes": {
+        "tw:units": "unit vector",
+        "tw:convention": f"{CAMERA_CONVENTION}; facing the camera = negative z; 0 = background",
+    },
+}
 
 
 # ---------------------------------------------------------------------------- validation
@@ -119,27 +147,79 @@ def check_textures(identity_textures: dict, tiles) -> dict:
 
 
 # ---------------------------------------------------------------------------- geometry
+def subject_left(model) -> np.ndarray:
+    """(F,) bool: the face lies on the subject's left of the face's midplane.
+
+    The midplane bisects the two eye centres (iBUG landmarks 42-47: the subject's left eye,
+    36-41: the right) of the neutral template; a face's side is that of its centroid there, so
+    it does not change with an expression.
+    """
+    from stages.facemodel.regions import LEFT_EYE, RIGHT_EYE
+
+    v = model.template
+    lm = v[model.landmarks]
+    left, right = lm[LEFT_EYE].mean(0), lm[RIGHT_EYE].mean(0)
+    f = model.faces
+    corner_face = np.repeat(np.arange(len(f)), f.sizes)
+    sums = [np.bincount(corner_face, weights=c, minlength=len(f)) for c in v[f.indices].T]
+    centroid = np.stack(sums, axis=-1) / f.sizes[:, None]
+    return (centroid - 0.5 * (left + right)) @ (left - right) > 0
+
+
+def part_classes(part: str, left: np.ndarray) -> np.ndarray:
+    """Class ids of faces of a segmentation part (a class name or a sided part such as ``eye``).
+
+    Parameters
+    ----------
+    part : str
+        A name of :data:`~stages.render.config.SEGMENTATION_CLASSES` or a key of
+        :data:`~stages.render.config.SIDED_CLASSES`.
+    left : (n,) bool
+        The faces lie on the subject's left (:func:`subject_left`).
+
+    Returns
+    -------
+    (n,) int64
+    """
+    left = np.asarray(left, bool)
+    if part in SIDED_CLASSES:
+        on_left, on_right = (SEGMENTATION_IDS[c] for c in SIDED_CLASSES[part])
+        return np.where(left, on_left, on_right).astype(np.int64)
+    return np.full(left.shape, SEGMENTATION_IDS[part], np.int64)
+
+
 def face_classes(model, faces_keep: np.ndarray) -> np.ndarray:
-    """(F_kept,) segmentation class of every kept face from the model's vertex regions."""
+    """(F_kept,) segmentation class of every kept face.
+
+    Skin faces take their class from the model's vertex regions (face, neck, brows, lips; the
+    rest of the head is ``hair/other``), other faces from their material's name
+    (:func:`~stages.render.blender_styles.other_material_style`); eyes and brows are split by
+    the subject's side (:func:`subject_left`). Ids are those of
+    :data:`~stages.render.config.SEGMENTATION_CLASSES`.
+    """
     from stages.render.blender_styles import other_material_style
 
     f = model.faces
     corner_face = np.repeat(np.arange(len(f)), f.sizes)
+    left = subject_left(model)
 
     def share(region):
         m = model.regions[region][f.indices].astype(np.float64)
         return np.bincount(corner_face, weights=m, minlength=len(f)) / f.sizes
 
-    classes = np.full(len(f), 7, np.int64)
+    ids = SEGMENTATION_IDS
+    classes = np.full(len(f), ids["hair/other"], np.int64)
     face_like = np.maximum(share("face"), share("hockey")) >= 0.5
-    classes[face_like] = 1
-    classes[share("neck") >= 0.5] = 6
-    classes[share("brows") >= 0.5] = 2
-    classes[share("lips") >= 0.5] = 4
+    classes[face_like] = ids["skin"]
+    classes[share("neck") >= 0.5] = ids["neck"]
+    brows = share("brows") >= 0.5
+    classes[brows] = part_classes("brow", left[brows])
+    classes[share("lips") >= 0.5] = ids["lips"]
     skin = np.isin(np.asarray(model.materials), model.skin_materials)
     for k, name in enumerate(model.materials):
         if not skin[k]:
-            classes[model.face_materials == k] = other_material_style(name)[2]
+            sel = model.face_materials == k
+            classes[sel] = part_classes(other_material_style(name)[2], left[sel])
     return classes[faces_keep]
 
 
@@ -170,7 +250,9 @@ def scene_materials(model, eyes=None) -> list:
         ``kind`` is ``"skin"`` for the model's skin materials, ``"cornea"`` for a sclera that
         covers an iris, ``"iris_pupil"`` for an iris that carries the pupil, ``"clear"`` for a
         tear film (:func:`~stages.render.blender_styles.is_clear`), else ``"other"``;
-        ``style`` is :func:`~stages.render.blender_styles.other_material_style`.
+        ``style`` is :func:`~stages.render.blender_styles.other_material_style` (its
+        segmentation part is not used by the scene: every face carries its class,
+        :func:`face_classes`).
     """
     from stages.render.blender_styles import is_clear, other_material_style
     from stages.render.eyes import eye_shading
@@ -192,7 +274,7 @@ def scene_materials(model, eyes=None) -> list:
     return out
 
 
-def build_scene(model, cfg: dict):
+def build_scene(model, cfg: dict, log=print):
     """The Cycles scene of a face model (bpy loads here).
 
     The model's faces without the config's ``hidden_materials``, its UVs, materials
@@ -204,6 +286,9 @@ def build_scene(model, cfg: dict):
     model : FaceModel
     cfg : dict
         Resolved render config (:func:`stages.render.config.resolve_config`).
+    log : callable
+        Receives the scene's messages (the GPU it renders on, or the warning that it falls
+        back to the CPU).
 
     Returns
     -------
@@ -224,6 +309,7 @@ def build_scene(model, cfg: dict):
         face_classes(model, keep),
         cfg,
         vertex_attributes={"eye_angle": eyes.angle},
+        log=log,
     )
 
 
@@ -266,7 +352,10 @@ def srgb8(rgb: np.ndarray) -> np.ndarray:
 
 
 def segmentation(onehot: np.ndarray) -> np.ndarray:
-    """(H, W, 9) class coverage -> (H, W) uint8 class (0 where nothing covers the pixel)."""
+    """(H, W, K) class coverage (K >= the number of classes) -> (H, W) uint8 class.
+
+    The class of largest coverage; 0 (background) where the classes cover less than half.
+    """
     cls = onehot.argmax(axis=-1)
     return np.where(onehot.sum(axis=-1) >= 0.5, cls, 0).astype(np.uint8)
 
@@ -473,9 +562,10 @@ def _write_render(out: dict, spec: ImageSpec, truth: dict, folder: str, outputs)
         write_image(f"{path}.png", rgb / 255.0)
     if "depth" in outputs:
         depth = np.where(out["depth"] < 1e9, out["depth"], 0.0)
-        write_image(f"{path}_depth.exr", depth, dtype="float")
+        write_image(f"{path}_depth.exr", depth, dtype="float", **DEPTH_EXR)
     if "normal" in outputs:
-        write_image(f"{path}_normal.exr", camera_normals(out["normal"], spec.world_to_camera))
+        normals = camera_normals(out["normal"], spec.world_to_camera)
+        write_image(f"{path}_normal.exr", normals, **NORMAL_EXR)
     if "segmentation" in outputs:
         write_image(f"{path}_seg.png", segmentation(out["seg"]) / 255.0)
     if "landmarks" in outputs:
@@ -522,7 +612,8 @@ def render_shard(
         Shard ``shard`` (0-based) renders image indices ``shard * images_per_shard + i``.
     shard_name : str, optional
         Folder name of the shard (default ``str(shard)``; Snakemake's scatter items are
-        named ``1-of-4`` and so on).
+        named ``1-of-4`` and so on). Every log line names the shard by it, or, when it is not
+        given, by the scatter item's form ``<shard + 1>-of-<n_shards>``.
     variants : sequence of str
         Subset of ``base``, ``albedo_only``, ``displacement_only``, ``full``.
     seed : int
@@ -531,12 +622,14 @@ def render_shard(
     model : FaceModel, optional
         Already loaded model (skips reading ``model_path``; tests).
     progress : callable
+        Receives the log lines: the scene's device, then one line per image and variant with
+        its seconds, the mean so far and the time left (renders left times that mean).
 
     Returns
     -------
     dict
         ``dirs`` (variant -> folder), ``seconds`` (per image and variant), ``setup_seconds``,
-        ``indices``.
+        ``indices``, ``device`` (what Cycles renders on, :attr:`Scene.device`).
 
     Raises
     ------
@@ -568,6 +661,7 @@ def render_shard(
     tparams = TensionParams.from_dict(cfg["tension"])
     graph = VertexGraph(model.edges, model.n_vertices)
     out_dir = os.fspath(out_dir)
+    label = f"{int(shard) + 1}-of-{int(n_shards)}" if shard_name is None else str(shard_name)
     shard_name = str(int(shard)) if shard_name is None else str(shard_name)
     remove_stale_partials(out_dir, shard_name, variants)
     tmp_dirs = {}
@@ -580,9 +674,13 @@ def render_shard(
     stage = os.path.join(out_dir, f".textures-{shard_name}-{os.getpid()}")
     scene = None
     try:
-        scene = build_scene(model, cfg)  # bpy loads here: validation passed
+        log = _shard_log(progress, label)
+        scene = build_scene(model, cfg, log=log)  # bpy loads here: validation passed
         setup = time.perf_counter() - t_start
-        progress(f"render shard {shard_name}: scene built in {setup:.2f} s ({model.name} model)")
+        log(
+            f"scene built in {setup:.2f} s ({model.name} model, {len(variants)} variant(s) of "
+            f"{int(images_per_shard)} images, device {scene.device})"
+        )
         result = _render_images(
             model,
             cfg,
@@ -599,6 +697,7 @@ def render_shard(
             int(images_per_shard),
             int(seed),
             progress,
+            label,
         )
         for v in variants:
             replace_dir(tmp_dirs[v], os.path.join(out_dir, v, shard_name))
@@ -609,8 +708,22 @@ def render_shard(
         for d in tmp_dirs.values():
             shutil.rmtree(d, ignore_errors=True)
     result["setup_seconds"] = setup
+    result["device"] = scene.device
     result["dirs"] = {v: os.path.join(out_dir, v, shard_name) for v in variants}
     return result
+
+
+def _shard_log(progress, label: str):
+    """``progress`` with ``render shard <label>: `` after a message's ``warning: `` if any."""
+    warn = "warning: "
+
+    def log(message: str) -> None:
+        if message.startswith(warn):
+            progress(f"{warn}render shard {label}: {message[len(warn) :]}")
+        else:
+            progress(f"render shard {label}: {message}")
+
+    return log
 
 
 def _shard_specs(model, cfg, textures, pool, hdri_paths, tparams, graph, stage, indices, seed):
@@ -657,29 +770,68 @@ def _render_images(
     n_images,
     seed,
     progress,
+    label,
 ):
     """Render a shard's images into ``tmp_dirs`` and write its tables, sheets and manifests."""
     indices = [shard * n_images + k for k in range(n_images)]
     specs = _shard_specs(
         model, cfg, textures, pool, hdri_paths, tparams, graph, stage, indices, seed
     )
+    eta = RenderClock(n_images * len(variants))
 
     def describe(k, spec, variant, seconds):
         p = spec.info
         return (
-            f"render shard {shard}: image {k + 1}/{n_images} (index {p['index']}, {variant}, "
-            f"{p['identity']}, {p['expression_kind']}) {seconds:.2f} s"
+            f"render shard {label}: image {k + 1}/{n_images} {variant} (index {p['index']}, "
+            f"{p['identity']}, {p['expression_kind']}) {eta.tick(seconds)}"
         )
 
     done = render_images(scene, model, specs, tmp_dirs, describe=describe, progress=progress)
+    n, wall = len(done["seconds"]), time.perf_counter() - eta.start
+    progress(
+        f"render shard {label}: {n} renders in {wall:.1f} s ({wall / max(n, 1):.2f} s each, "
+        f"{sum(done['seconds']):.1f} s of it rendering and writing)"
+    )
     rows = [(im["stem"], _metadata_row(model, im["info"], im["truth"])) for im in done["images"]]
     for v in variants:
         table = [{"variant": v, "image": f"{stem}.png", **row} for stem, row in rows]
-        _write_shard_tables(model, cfg, v, tmp_dirs[v], table, done["rgb"][v], shard, indices, seed)
+        _write_shard_tables(
+            model, cfg, v, tmp_dirs[v], table, done["rgb"][v], shard, indices, seed, scene.device
+        )
     return {"seconds": done["seconds"], "indices": indices}
 
 
-def _write_shard_tables(model, cfg, variant, folder, rows, sheet, shard, indices, seed) -> None:
+def clock(seconds: float) -> str:
+    """``h:mm:ss`` of a duration (rounded to the second)."""
+    s = round(max(float(seconds), 0.0))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class RenderClock:
+    """Time per render, the mean so far and the time left of ``total`` renders (log lines).
+
+    The mean is the wall time since ``start`` per render done, so it includes each image's
+    preparation (mesh, tension weights, ground truth, textures) as well as its renders; the
+    time left is the renders left times that mean.
+    """
+
+    def __init__(self, total: int, start: float | None = None):
+        self.total = int(total)
+        self.done = 0
+        self.start = time.perf_counter() if start is None else float(start)
+
+    def tick(self, seconds: float, now: float | None = None) -> str:
+        """Count one render of ``seconds``; ``"2.31 s (mean 2.40 s, ETA 0:01:07)"``."""
+        now = time.perf_counter() if now is None else float(now)
+        self.done += 1
+        mean = (now - self.start) / self.done
+        left = max(self.total - self.done, 0)
+        return f"{seconds:.2f} s (mean {mean:.2f} s, ETA {clock(left * mean)})"
+
+
+def _write_shard_tables(
+    model, cfg, variant, folder, rows, sheet, shard, indices, seed, device
+) -> None:
     """``metadata.csv``, ``contact_sheet.png`` and ``manifest.json`` of one variant's folder."""
     import pandas as pd
 
@@ -700,9 +852,14 @@ def _write_shard_tables(model, cfg, variant, folder, rows, sheet, shard, indices
         "seed": seed,
         "model": model.name,
         "classes": {str(k): n for k, n in SEGMENTATION_CLASSES.items()},
+        "class_sides": "left_* and right_* are the subject's own left and right (the "
+        "subject's left eye is on the image's right in a frontal view)",
         "camera_convention": "OpenCV: x right, y down, z forward; pixel (0,0) is the "
         "top-left corner of the top-left pixel",
-        "depth": "camera-space z in model units (cm); 0 = background",
+        "depth": "channel Z: camera-space z in model units (cm); 0 = background",
+        "normal": "channels N.X, N.Y, N.Z: unit normals in camera space (OpenCV axes), "
+        "facing the camera = negative z; 0 = background",
+        "device": device,
         # the scene settings; not the thread count, which follows --cores and must not
         # change the outputs (same config, same bytes at any core count)
         "config": {k: val for k, val in cfg.items() if k != "threads"},

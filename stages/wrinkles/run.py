@@ -134,7 +134,8 @@ def run_tension_maps(
     summary.update({e: {"max_compression": 0.0, "max_expansion": 0.0} for e in exprs})
     with staged_writes() as stage:
         for e, t, img in iter_tension_maps(model, neutral, exprs, params, int(size), pad=pad):
-            write_image(stage(outputs[e][t]), img)  # one map held at a time
+            # one map held at a time
+            write_image(stage(outputs[e][t]), img, channels=("compression", "expansion"))
             s = summary[e]
             s["max_compression"] = max(s["max_compression"], float(img[..., 0].max()))
             s["max_expansion"] = max(s["max_expansion"], float(img[..., 1].max()))

@@ -445,6 +445,7 @@ properties:
       denoise: {type: boolean, default: true, description: "Denoise with OpenImageDenoise."}
       denoise_quality: {type: string, enum: [HIGH, BALANCED, FAST, high, balanced, fast], default: "BALANCED", description: "OpenImageDenoise quality: HIGH, BALANCED or FAST."}
       threads: {type: integer, minimum: 0, maximum: 1024, default: 0, description: "Render threads; 0 is Blender's automatic count (the workflow passes the job's threads)."}
+      device: {type: string, enum: [CPU, GPU], default: "CPU", description: "Cycles compute device. GPU uses the first of OptiX, CUDA and HIP with a device (the log names it) and falls back to the CPU with a warning line when Blender finds none; GPU renders match CPU renders only up to sampling noise."}
       max_bounces: {type: integer, minimum: 0, maximum: 1024, default: 4, description: "Cycles light bounces."}
       displacement:
         type: object
