@@ -337,6 +337,7 @@ def _write_analog_tables(model, cfg, folder: Path, rows, sheet, seed, views, oth
 
     from stages.imageio import write_image
     from stages.io import write_text
+    from stages.render.config import SEGMENTATION_CLASSES
     from stages.render.shard import contact_sheet
 
     pd.DataFrame(rows).to_csv(folder / "metadata.csv", index=False)
@@ -356,6 +357,7 @@ def _write_analog_tables(model, cfg, folder: Path, rows, sheet, seed, views, oth
         "eye_states": counts,
         "camera_convention": "OpenCV: x right, y down, z forward; pixel (0,0) is the "
         "top-left corner of the top-left pixel",
+        "classes": {str(k): n for k, n in SEGMENTATION_CLASSES.items()},
         "config": {k: val for k, val in cfg.items() if k != "threads"},  # not --cores
     }
     write_text(os.fspath(folder / "manifest.json"), json.dumps(manifest, indent=1))
@@ -366,7 +368,9 @@ def main(argv=None) -> None:
     """``python -m stages.evaluate.analog --scans results/scans --model ... --out ...``."""
     import argparse
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m stages.evaluate.analog", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("--scans", required=True, help="simulated scan library (results/scans)")
     ap.add_argument("--model", required=True, help="face_model.npz the library was made from")
     ap.add_argument("--out", required=True, help="output folder (render-shard layout)")

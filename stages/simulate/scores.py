@@ -259,7 +259,9 @@ def score_run(results=RESULTS, temperature: float | None = None) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m stages.simulate.scores", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("results", nargs="?", default=RESULTS)
     ap.add_argument(
         "--temperature", type=float, default=0.05, help="wrinkles.temperature of the run"
