@@ -1012,8 +1012,17 @@ def test_showcase_figure(demo_model, tmp_path):
     fig = read_image(res["out"])
     w, h = res["resolution"]
     assert h == 48 and w > h  # wider than high: both eyes and the forehead
-    assert fig.shape[0] > 2 * h and fig.shape[1] > 2 * w  # two rows, two columns, labels
+    assert fig.shape[0] > 3 * h and fig.shape[1] > 2 * w  # base, full, difference; 2 columns
     assert res["stats"]["surprise"]["p99"] > 10 and res["stats"]["surprise"]["compressed_pixels"]
+    # the third row is the stretched |full - base|: bright where surprise's forehead folds
+    band = max(24, h // 8)
+    gap = 4
+    diff_row = fig[band + 2 * (h + gap) + gap : band + 3 * (h + gap), band + gap :]
+    assert diff_row.shape[0] == h
+    assert (
+        diff_row[:, w + gap :].max() > 0.5
+        and diff_row[:, w + gap :].mean() > diff_row[:, :w].mean() * 0.5
+    )
     assert len(res["seconds"]) == 4
 
 

@@ -31,6 +31,11 @@ DEFAULT_EXPRESSIONS = ("blink", "squint", "frown", "surprise")
 
 #: Rows of the figure, top to bottom.
 ROWS = ("base", "full")
+#: The figure's third row: ``|full - base|`` of every pixel (the largest channel difference,
+#: 8-bit levels) times this gain, in OpenCV's inferno colour map; one gain for every column so
+#: the expressions compare (32 levels and above are white-yellow).
+DIFFERENCE_GAIN = 8
+DIFFERENCE_ROW = f"|full-base| x{DIFFERENCE_GAIN}"
 
 
 # ---------------------------------------------------------------------------- inputs
@@ -427,7 +432,8 @@ def render_showcase(
         progress=progress,
     )
     crops, stats = _crops_and_stats(renders, list(weights))
-    out_png = _write_figure(out_png, compose_figure(crops, list(weights)), progress)
+    figure = compose_figure(crops, list(weights), rows=(*ROWS, DIFFERENCE_ROW))
+    out_png = _write_figure(out_png, figure, progress)
     seconds = [r["seconds"] for k, r in renders.items() if isinstance(k, tuple)]
     return {"out": out_png, "resolution": view["resolution"], "seconds": seconds, "stats": stats}
 
@@ -507,15 +513,22 @@ def _crops_and_stats(renders: dict, names) -> tuple[dict, dict]:
     Returns
     -------
     crops : dict
+        Also ``(expression, DIFFERENCE_ROW)``: the stretched ``|full - base|`` map.
     stats : dict
         expression -> ``{"mean", "p99", "compressed_pixels"}`` (see :func:`render_showcase`).
     """
+    import cv2
+
     from stages.render.shard import srgb8
 
     crops, stats = {}, {}
     for name in names:
         for row in ROWS:
             crops[(name, row)] = srgb8(renders[(name, row)]["rgb"])
+        full, base = crops[(name, "full")], crops[(name, "base")]
+        level = np.abs(full.astype(np.int16) - base.astype(np.int16)).max(axis=-1)
+        level = np.clip(level * DIFFERENCE_GAIN, 0, 255).astype(np.uint8)
+        crops[(name, DIFFERENCE_ROW)] = cv2.applyColorMap(level, cv2.COLORMAP_INFERNO)[..., ::-1]
         diff = variant_difference(renders[(name, "full")], renders[(name, "base")])
         stats[name] = {
             "mean": float(diff.mean()) if diff.size else 0.0,
