@@ -582,6 +582,29 @@ def _write_render(out: dict, spec: ImageSpec, truth: dict, folder: str, outputs)
 
 
 # ---------------------------------------------------------------------------- entry point
+def _check_shard_numbers(shard, n_shards, images_per_shard) -> None:
+    """InputError unless ``0 <= shard < n_shards``, ``n_shards >= 1``, ``images_per_shard >= 0``."""
+    for name, value in (("n_shards", n_shards), ("images_per_shard", images_per_shard)):
+        if int(value) != value or int(value) < (1 if name == "n_shards" else 0):
+            raise InputError(f"render {name} must be a positive integer, got {value!r}")
+    if not (0 <= int(shard) < int(n_shards)):
+        raise InputError(f"render shard {shard!r} is outside 0..{int(n_shards) - 1}")
+
+
+def _partial_dirs(out_dir: str, shard_name: str, variants) -> dict:
+    """Fresh ``<out_dir>/<variant>/.<shard>.partial-<pid>`` folders (stale ones of killed
+    runs removed first): the shard is written there and moved into place when complete."""
+    remove_stale_partials(out_dir, shard_name, variants)
+    tmp_dirs = {}
+    for v in variants:
+        parent = os.path.join(out_dir, v)
+        os.makedirs(parent, exist_ok=True)
+        tmp_dirs[v] = os.path.join(parent, f".{shard_name}.partial-{os.getpid()}")
+        shutil.rmtree(tmp_dirs[v], ignore_errors=True)
+        os.makedirs(tmp_dirs[v])
+    return tmp_dirs
+
+
 def render_shard(
     model_path,
     identity_textures: dict,
@@ -640,11 +663,7 @@ def render_shard(
     t_start = time.perf_counter()
     variants = check_variants(variants)
     cfg = resolve_config(config)
-    for name, value in (("n_shards", n_shards), ("images_per_shard", images_per_shard)):
-        if int(value) != value or int(value) < (1 if name == "n_shards" else 0):
-            raise InputError(f"render {name} must be a positive integer, got {value!r}")
-    if not (0 <= int(shard) < int(n_shards)):
-        raise InputError(f"render shard {shard!r} is outside 0..{int(n_shards) - 1}")
+    _check_shard_numbers(shard, n_shards, images_per_shard)
     if model is None:
         from stages.facemodel import load
 
@@ -663,14 +682,7 @@ def render_shard(
     out_dir = os.fspath(out_dir)
     label = f"{int(shard) + 1}-of-{int(n_shards)}" if shard_name is None else str(shard_name)
     shard_name = str(int(shard)) if shard_name is None else str(shard_name)
-    remove_stale_partials(out_dir, shard_name, variants)
-    tmp_dirs = {}
-    for v in variants:
-        parent = os.path.join(out_dir, v)
-        os.makedirs(parent, exist_ok=True)
-        tmp_dirs[v] = os.path.join(parent, f".{shard_name}.partial-{os.getpid()}")
-        shutil.rmtree(tmp_dirs[v], ignore_errors=True)
-        os.makedirs(tmp_dirs[v])
+    tmp_dirs = _partial_dirs(out_dir, shard_name, variants)
     stage = os.path.join(out_dir, f".textures-{shard_name}-{os.getpid()}")
     scene = None
     try:
