@@ -11,7 +11,7 @@ SNAKEMAKE := $(VENV)/bin/snakemake --workflow-profile workflow/profiles/default
 all: setup
 	$(SNAKEMAKE) --cores $(CORES) all
 	@echo "Done. Results: results/ (tables: results/evaluation/summary.md, figures: results/report/);"
-	@echo "the HTML report: $(VENV)/bin/snakemake --report report.html"
+	@echo "each job's log: logs/<rule>/; the HTML report: $(VENV)/bin/snakemake --report report.html"
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "Python 3.11 is required (bpy 5.0.1); set PYTHON=python3.11")'

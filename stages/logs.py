@@ -1,4 +1,9 @@
-"""Logging for stage runs: progress lines to a rule's log file and to stderr."""
+"""Logging for stage runs: progress lines to a rule's log file; notices also to stderr.
+
+A job's progress stays in its log (``logs/<rule>/...``): the terminal shows Snakemake's own
+progress, and of a stage's lines only its warnings and errors (a failed job's whole log is
+printed by Snakemake's ``show-failed-logs``, set in the workflow profile).
+"""
 
 from __future__ import annotations
 
@@ -11,10 +16,21 @@ import traceback
 from stages.errors import InputError
 
 
-class Progress:
-    """Callable that writes timestamped progress lines to a log file (and stderr)."""
+def is_notice(message: str) -> bool:
+    """Whether a progress line is a warning or an error (the lines echoed to stderr)."""
+    head = message.lstrip().lower()
+    return head.startswith(("error", "warning")) or ": warning:" in head or ": error:" in head
 
-    def __init__(self, log_path=None, echo=True):
+
+class Progress:
+    """Callable that writes timestamped progress lines to a log file (and stderr).
+
+    ``echo``: ``True`` echoes every line to stderr, ``False`` none, ``None`` (the default with
+    a log file) only warnings and errors (:func:`is_notice`); without a log file every line
+    is echoed.
+    """
+
+    def __init__(self, log_path=None, echo=None):
         self._fh = None
         if log_path:
             os.makedirs(os.path.dirname(os.path.abspath(log_path)) or ".", exist_ok=True)
@@ -27,7 +43,10 @@ class Progress:
         if self._fh:
             self._fh.write(line + "\n")
             self._fh.flush()
-        if self._echo:
+        echo = self._echo
+        if echo is None:
+            echo = self._fh is None or is_notice(message)
+        if echo:
             print(line, file=sys.stderr, flush=True)
 
     def close(self):

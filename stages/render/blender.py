@@ -8,7 +8,9 @@ attributes, the identity's UDIM textures, the variant's blend gains, the camera 
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import tempfile
 
 import bpy  # noqa: I001 - bpy must load before anything that may load pymeshlab
@@ -85,6 +87,22 @@ def _smoothstep(nt, value, at: float, width: float):
     _socket(node.inputs, "To Min").default_value = 0.0
     _socket(node.inputs, "To Max").default_value = 1.0
     return _socket(node.outputs, "Result")
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send the process's stdout (file descriptor 1, where Blender's C code prints) to the
+    null device for the block; Python's own ``sys.stdout`` is flushed first."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 class Scene:
@@ -526,7 +544,8 @@ class Scene:
 
         path = os.path.join(self._tmp, "frame.exr")
         self.scene.render.filepath = path
-        bpy.ops.render.render(write_still=True)
+        with _quiet_stdout():  # Blender prints a "Saved: ..." line per frame on stdout
+            bpy.ops.render.render(write_still=True)
         inp = oiio.ImageInput.open(path)
         if inp is None:
             raise RuntimeError(f"Blender wrote no readable render: {oiio.geterror()}")

@@ -2,6 +2,8 @@
 # `snakemake --workflow-profile workflow/profiles/default`).
 cores: 2
 printshellcmds: true
+# the terminal shows Snakemake's progress; each job's details and output are in logs/<rule>/
+quiet: [rules]
 rerun-incomplete: true
 show-failed-logs: true
 default-resources:
