@@ -301,10 +301,12 @@ def analog(demo_model, tmp_path_factory):
         progress=lambda *_: None,
     )  # fmt: skip
     cfg = {"resolution": 96, "samples": 4, "denoise": False, "max_bounces": 2}
+    lines = []
     res = render_analog(
         tmp / "scans", None, tmp / "analog", views=2, other_views=1, config=cfg,
-        model=demo_model, progress=lambda *_: None,
+        model=demo_model, progress=lines.append,
     )  # fmt: skip
+    res["log"] = lines
     return tmp, res
 
 
@@ -317,6 +319,8 @@ def test_real_analog_set_renders_true_expressions(analog, demo_model):
     from stages.evaluate.renders import load_shard
 
     tmp, res = analog
+    images = [line for line in res["log"] if line.startswith("real-analog: image")]
+    assert len(images) == 6 and all("ETA" in line for line in images), images[:2]
     assert res["images"] == 6 and res["eye_states"] == {
         "blink": 2, "wink": 2, "squint": 0, "open": 2,
     }  # fmt: skip

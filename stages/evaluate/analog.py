@@ -188,7 +188,7 @@ def render_analog(
     """
     import stages.render.blender  # noqa: F401 - bpy first (before anything that may load pymeshlab)
     from stages.render.config import available_hdris, resolve_config
-    from stages.render.shard import build_scene, render_images, replace_dir
+    from stages.render.shard import RenderClock, build_scene, render_images, replace_dir
 
     if int(views) < 0 or int(other_views) < 0 or int(views) + int(other_views) == 0:
         raise InputError(
@@ -214,9 +214,14 @@ def render_analog(
         scene = build_scene(model, cfg)  # the render shards' scene: eyes, hidden materials
         specs = _analog_specs(model, cfg, scans_dir, plan, textures, hdris, stage, seed)
 
+        eta = RenderClock(len(plan))
+
         def describe(k, spec, variant, seconds):
             scan = f"{spec.info['identity']}/{spec.info['scan']}"
-            return f"real-analog: image {k + 1}/{len(plan)} ({scan}, {spec.info['state']})"
+            return (
+                f"real-analog: image {k + 1}/{len(plan)} ({scan}, {spec.info['state']}) "
+                f"{eta.tick(seconds)}"
+            )
 
         folders = {"base": os.fspath(tmp)}
         # normals and segmentation: the normals experiment's truth; weights: the true mesh's
