@@ -98,6 +98,26 @@ def image_info(path) -> tuple[int, int, int]:
         inp.close()
 
 
+def is_display_encoded(path) -> bool:
+    """Whether an image file stores display-encoded (sRGB) values rather than linear data.
+
+    Integer pixel formats (8- and 16-bit PNG, JPEG, TIFF) hold sRGB-encoded colour unless
+    their header names a linear colour space; float formats (EXR, float TIFF) hold linear
+    values. From the header only.
+    """
+    import OpenImageIO as oiio
+
+    path = os.fspath(path)
+    inp = _open(path)
+    try:
+        spec = inp.spec()
+        integer = spec.format.basetype in (oiio.UINT8, oiio.UINT16, oiio.INT8, oiio.INT16)
+        space = str(spec.getattribute("oiio:ColorSpace") or "").lower()
+    finally:
+        inp.close()
+    return bool(integer and "lin" not in space)
+
+
 def read_image(path, channels: int | None = None, size=None) -> np.ndarray:
     """Read an image file into a float32 array.
 

@@ -683,3 +683,27 @@ def test_simulated_identity(demo_model, tmp_path):
         demo_model, res.vertices, expr.vertices, truth_n["vertices"], truth_e["vertices"]
     )
     assert r >= 0.9, r
+
+
+@pytest.mark.parametrize("ext", [".png", ".jpg"])
+def test_8bit_albedo_is_decoded_from_srgb(good_scan, tmp_path, ext):
+    """An 8-bit albedo (a photograph's PNG or JPEG) holds sRGB values: the scan reader gives
+    back the linear albedo of the EXR it was made from (to 8-bit and JPEG precision)."""
+    import cv2
+
+    from stages.imageio import is_display_encoded, linear_to_srgb
+    from stages.register.scan import load_scan
+
+    d = tmp_path / "scan"
+    shutil.copytree(good_scan, d)
+    linear = load_scan(d).albedo
+    os.remove(d / "albedo.exr")
+    encoded = np.round(255.0 * linear_to_srgb(np.clip(linear, 0.0, 1.0))).astype(np.uint8)
+    path = d / f"albedo{ext}"
+    assert cv2.imwrite(str(path), encoded[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 98])
+    assert is_display_encoded(path) and not is_display_encoded(good_scan / "albedo.exr")
+    got = load_scan(d).albedo
+    tol = 0.004 if ext == ".png" else 0.03
+    assert np.median(np.abs(got - linear)) < tol, np.median(np.abs(got - linear))
+    # read as linear data it would be much too bright (the bug this guards against)
+    assert np.median(np.abs(encoded / 255.0 - linear)) > 5 * tol

@@ -1,6 +1,7 @@
 """Reading and validating one raw scan folder: mesh, textures and optional landmarks.
 
-Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB, linear),
+Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB: EXR or float TIFF
+as linear values; 8- or 16-bit PNG, JPEG or TIFF as sRGB, decoded to linear on reading),
 ``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
 ``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame,
 and an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
@@ -17,14 +18,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stages.errors import InputError
-from stages.imageio import read_image
+from stages.imageio import is_display_encoded, read_image, srgb_to_linear
 from stages.mesh import read_mesh
 from stages.mesh.topology import edge_face_counts
 
 __all__ = ["Scan", "check_atlas_uvs", "find_file", "load_scan", "read_landmarks"]
 
 MESH_NAMES = ("scan.obj", "scan.ply", "scan.OBJ", "scan.PLY")
-TEXTURE_EXTENSIONS = (".exr", ".tif", ".tiff", ".png")
+TEXTURE_EXTENSIONS = (".exr", ".tif", ".tiff", ".png", ".jpg", ".jpeg")
 
 
 @dataclass
@@ -204,6 +205,8 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     albedo_path = find_file(scan_dir, "albedo")
     disp_path = find_file(scan_dir, "displacement")
     albedo = _read_texture(albedo_path, "albedo", (3, 4))[..., :3]
+    if is_display_encoded(albedo_path):  # photographs' 8-bit colour is sRGB-encoded
+        albedo = srgb_to_linear(albedo).astype(np.float32)
     disp = _read_texture(disp_path, "displacement", (1,))[..., 0]
     paths = {"mesh": mesh_path, "albedo": albedo_path, "displacement": disp_path}
     landmarks = None
