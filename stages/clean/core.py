@@ -330,20 +330,18 @@ def inpaint_region(channels, region: np.ndarray, base=None):
     if inside.all():  # no texel around to fill from: leave the channels as they are
         return
     matrix, ys, xs, known = _laplace_system(inside)
+    bases = [None if base is None else np.asarray(b[box], np.float64) for b in base or channels]
     rhs = np.zeros((ys.size, len(channels)))
     for k, channel in enumerate(channels):
         view = np.asarray(channel[box], np.float64)
-        if base is not None:
-            view = view - np.asarray(base[k][box], np.float64)
+        if bases[k] is not None:
+            view = view - bases[k]
         for outer, yy, xx in known:
             rhs[outer, k] += view[yy, xx]
     solution = spla.splu(matrix).solve(rhs)
     for k, channel in enumerate(channels):
-        view = channel[box]
-        value = solution[:, k]
-        if base is not None:
-            value = value + np.asarray(base[k][box], np.float64)[ys, xs]
-        view[ys, xs] = value.astype(view.dtype)
+        value = solution[:, k] if bases[k] is None else solution[:, k] + bases[k][ys, xs]
+        channel[box][ys, xs] = value.astype(channel.dtype)
 
 
 def keep_weight(

@@ -623,7 +623,7 @@ properties:
           variant and on the real-analog set. Off in the demo default; config/ablation.yaml
           turns it on.
         properties:
-          enabled: {type: boolean, default: false}
+          enabled: {type: boolean, default: false, description: "Run the normals experiment (needs the base and full variants)."}
           crop_size: {type: integer, minimum: 16, maximum: 1024, default: 128, description: "Side in pixels of the square face crop (divisible by 2^(levels-1))."}
           channels:
             type: array
@@ -632,9 +632,9 @@ properties:
             maxItems: 6
             default: [16, 32, 64]
             description: Features per U-Net level (the first at full resolution).
-          epochs: {type: integer, minimum: 1, maximum: 10000, default: 40}
-          batch_size: {type: integer, minimum: 1, maximum: 1024, default: 8}
-          learning_rate: {type: number, exclusiveMinimum: 0, maximum: 1, default: 2.0e-3}
+          epochs: {type: integer, minimum: 1, maximum: 10000, default: 40, description: "Training epochs of every U-Net (AdamW, one-cycle schedule)."}
+          batch_size: {type: integer, minimum: 1, maximum: 1024, default: 8, description: "Crops per optimisation step."}
+          learning_rate: {type: number, exclusiveMinimum: 0, maximum: 1, default: 2.0e-3, description: "Peak learning rate of the one-cycle schedule."}
           threads: {type: integer, minimum: 1, maximum: 256, default: 1, description: "torch threads (fixed, so results do not depend on --cores)."}
       sets:
         type: object
