@@ -8,6 +8,7 @@ dependencies:
   - pip
   - numpy=1.26.4
   - scipy=1.17.1
+  - numba=0.61.2
   - pandas=3.0.6
   - pyyaml=6.0.4
   - jsonschema=4.26.0

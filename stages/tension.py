@@ -55,6 +55,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.sparse as sp
 
+from stages import tension_jit
 from stages.mesh import vertex_adjacency
 from stages.schema import defaults, from_mapping
 
@@ -103,10 +104,12 @@ def _check_rest(rest, edges):
 class TensionOperator:
     """Precomputed sparse operators for the tension of many frames against one rest mesh.
 
-    Works in a vertex-major ``(V, F)`` layout internally: edge vectors of a chunk of frames are
-    gathers of whole rows of the ``(V, 3 f)`` coordinates, and the per-vertex mean of length
-    ratios is one sparse product with the degree-normalised incidence matrix. Both stream
-    contiguous rows of small, cache-sized chunks.
+    Calls run the compiled kernel of :mod:`stages.tension_jit` where numba is installed: one
+    fused loop over the edges per frame, frames in parallel. :meth:`vertex_major` is the
+    pure-numpy reference, in a vertex-major ``(V, F)`` layout: edge vectors of a chunk of
+    frames are gathers of whole rows of the ``(V, 3 f)`` coordinates, and the per-vertex mean
+    of length ratios is one sparse product with the degree-normalised incidence matrix. Both
+    stream contiguous rows of small, cache-sized chunks.
 
     Parameters
     ----------
@@ -135,9 +138,15 @@ class TensionOperator:
         self.mean_ratio = (
             (sp.diags(inv_k) @ inc @ sp.diags(1.0 / rest_len)).tocsr().astype(self.dtype)
         )
+        index = np.int32 if V < 2**31 else np.int64
+        self._jit_args = (
+            np.ascontiguousarray(edges[:, 0], dtype=index),
+            np.ascontiguousarray(edges[:, 1], dtype=index),
+            (1.0 / rest_len).astype(self.dtype),
+            inv_k.astype(self.dtype),
+        )
 
-    def vertex_major(self, deformed) -> np.ndarray:
-        """Tension of frames ``(F, V, 3)`` as a vertex-major ``(V, F)`` array."""
+    def _check_frames(self, deformed) -> np.ndarray:
         deformed = np.asarray(deformed)
         V = self.n_vertices
         if deformed.ndim != 3 or deformed.shape[1:] != (V, 3):
@@ -147,6 +156,17 @@ class TensionOperator:
             )
         if not np.isfinite(deformed).all():
             raise ValueError("deformed mesh has NaN or infinite coordinates")
+        return deformed
+
+    def frame_major(self, deformed) -> np.ndarray:
+        """Tension of frames ``(F, V, 3)`` as a C-contiguous ``(F, V)`` array (compiled kernel)."""
+        deformed = np.ascontiguousarray(self._check_frames(deformed), dtype=self.dtype)
+        return tension_jit.tension_frames(deformed, *self._jit_args)
+
+    def vertex_major(self, deformed) -> np.ndarray:
+        """Tension of frames ``(F, V, 3)`` as a vertex-major ``(V, F)`` array (numpy reference)."""
+        deformed = self._check_frames(deformed)
+        V = self.n_vertices
         F = deformed.shape[0]
         out = np.empty((V, F), dtype=self.dtype)
         E = len(self.edges)
@@ -172,6 +192,8 @@ class TensionOperator:
         if deformed.ndim < 2:
             raise ValueError(f"deformed must be (..., {self.n_vertices}, 3), got {deformed.shape}")
         flat = deformed.reshape(-1, *deformed.shape[-2:])
+        if tension_jit.available():
+            return self.frame_major(flat).reshape(*batch, self.n_vertices)
         return self.vertex_major(flat).T.reshape(*batch, self.n_vertices)
 
 
@@ -412,6 +434,15 @@ def weights(t, edges, params: TensionParams | None = None, graph: VertexGraph | 
     -------
     compression, expansion : (..., V) float, each in [0, 1]; at most one is non-zero per vertex.
     """
+    params = params or TensionParams()
+    if tension_jit.available() and not (
+        params.compression_iterations or params.expansion_iterations
+    ):  # no propagation: one elementwise pass of the compiled kernel, frame-major
+        t = _check_t(t)
+        dtype = t.dtype if t.dtype in (np.float32, np.float64) else np.float64
+        flat = np.ascontiguousarray(t.reshape(-1, t.shape[-1]), dtype=dtype)
+        compression, expansion = tension_jit.split(flat, params.strength, params.bias)
+        return compression.reshape(t.shape), expansion.reshape(t.shape)
     return _split(t, edges, params, graph, _paper_block)
 
 

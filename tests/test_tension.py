@@ -300,3 +300,59 @@ def test_tension_weights_equals_the_two_steps():
     np.testing.assert_allclose(c, c2, atol=1e-6)
     np.testing.assert_allclose(x, x2, atol=1e-6)
     assert t.dtype == np.float32 and c.shape == (7, len(v))
+
+
+def _numpy_weights(t, e, params):
+    """The numpy weighting, whatever kernel the environment picked."""
+    from stages.tension import _paper_block, _split
+
+    return _split(t, e, params, None, _paper_block)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_compiled_kernels_match_the_numpy_reference(dtype):
+    """The numba kernels (tension and the unpropagated weights) against the numpy code."""
+    from stages import tension_jit
+    from stages.tension import TensionOperator
+
+    if not tension_jit.available():
+        pytest.skip("numba not installed or TENSION_KERNEL=numpy")
+    rng = np.random.default_rng(11)
+    v, f = cylinder(n_around=40, n_along=30)
+    e = edges(f)
+    frames = v * rng.uniform(0.7, 1.3, size=(9, 1, 3)) + rng.normal(scale=0.03, size=(9,) + v.shape)
+    frames = frames.astype(dtype)
+    op = TensionOperator(v, e, dtype)
+    compiled = op.frame_major(frames)
+    reference = op.vertex_major(frames).T
+    assert compiled.dtype == dtype and compiled.flags.c_contiguous
+    tol = 1e-6 if dtype == np.float32 else 1e-12
+    np.testing.assert_allclose(compiled, reference, atol=tol)
+    assert np.abs(reference).max() > 0.1  # the frames are strongly deformed
+    np.testing.assert_array_equal(op(frames[3]), compiled[3])  # one frame, same kernel
+    for params in (TensionParams(), TensionParams(3.0, 0.1, 0, 0), TensionParams(0.5, -0.2)):
+        c, x = weights(compiled, e, params)
+        c_ref, x_ref = _numpy_weights(compiled, e, params)
+        np.testing.assert_allclose(c, c_ref, atol=tol)
+        np.testing.assert_allclose(x, x_ref, atol=tol)
+        assert c.dtype == dtype and ((c > 0) & (x > 0)).sum() == 0
+
+
+def test_numpy_kernel_is_chosen_by_the_environment(tmp_path):
+    """``TENSION_KERNEL=numpy`` runs the reference; a bad value is one clear error."""
+    import subprocess
+    import sys
+
+    code = (
+        "from stages import tension_jit; import numpy as np; "
+        "from stages.tension import tension; "
+        "v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); e = np.array([[0, 1], [1, 2], [0, 2]]); "
+        "print(tension_jit.available(), tension(v, v * 0.5, e).round(6).tolist())"
+    )
+    env = {**__import__("os").environ, "TENSION_KERNEL": "numpy"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "False" and "0.5, 0.5, 0.5" in out.stdout
+    env["TENSION_KERNEL"] = "fortran"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode != 0 and "TENSION_KERNEL must be 'numba' or 'numpy'" in out.stderr

@@ -1,20 +1,26 @@
-"""Benchmark: tension + weights on the ICT mesh over 1,000 frames vs a per-vertex Python loop.
+"""Benchmark: tension and weights on the ICT mesh over 1,000 frames, against references.
 
 Run by hand (not part of the test suite); prints the figures:
 
-    .venv/bin/python tests/bench/bench_tension.py [--frames 1000] [--ict PATH]
+    .venv/bin/python tests/bench/bench_tension.py [--frames 1000] [--ict PATH] [--addon PATH]
 
-The loop reference is what the Blender add-on does: for every vertex, walk its edges and
-average the length ratios. It is timed on a few frames and compared per frame.
+References measured in the same run:
+
+* the official Blender add-on's own ``compute_tension`` (``mesh_tension.py``, loaded from
+  ``../shared/reference/mesh-tension`` or ``--addon``), under bpy, on a bmesh of the ICT
+  neutral and a mesh holding each frame, as the add-on calls it; its values are checked
+  against ours where it keeps them;
+* the pure-numpy path of :mod:`stages.tension` (``TENSION_KERNEL=numpy``), for tension and for
+  the weights, against the compiled kernels of :mod:`stages.tension_jit` at 1 and 2 threads.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import sys
 import time
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -22,103 +28,132 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from stages.tension import (  # noqa: E402
-    TensionParams,
-    VertexGraph,
-    tension,
-    weights,
-    weights_addon,
-)
+
+def best_of(fn, repeat=3):
+    """Best wall time of ``repeat`` calls, and the last result."""
+    best, result = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
 
 
-def loop_tension(rest, deformed, vertex_edges):
-    """Per-vertex Python loop of the paper's formula (the add-on's approach)."""
-    out = [0.0] * len(rest)
-    for i, incident in enumerate(vertex_edges):
-        total = 0.0
-        for a, b in incident:
-            ra = rest[a]
-            rb = rest[b]
-            da = deformed[a]
-            db = deformed[b]
-            rl = ((ra[0] - rb[0]) ** 2 + (ra[1] - rb[1]) ** 2 + (ra[2] - rb[2]) ** 2) ** 0.5
-            dl = ((da[0] - db[0]) ** 2 + (da[1] - db[1]) ** 2 + (da[2] - db[2]) ** 2) ** 0.5
-            total += dl / rl
-        out[i] = 1.0 - total / len(incident) if incident else 0.0
-    return out
+def load_addon(path: Path):
+    path = path / "mesh_tension.py" if path.is_dir() else path
+    if not path.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("mesh_tension_addon", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def addon_tension(addon, model, frames):
+    """The add-on's ``compute_tension`` per frame: seconds per frame and its kept values."""
+    import bmesh
+    import bpy
+
+    idx = np.asarray(model.faces.indices, dtype=np.int32)
+    off = np.asarray(model.faces.offsets, dtype=np.int32)
+    mesh = bpy.data.meshes.new("bench_tension")
+    mesh.vertices.add(model.n_vertices)
+    mesh.vertices.foreach_set("co", model.template.astype(np.float32).ravel())
+    mesh.loops.add(len(idx))
+    mesh.loops.foreach_set("vertex_index", idx)
+    mesh.polygons.add(len(off) - 1)
+    mesh.polygons.foreach_set("loop_start", off[:-1])
+    mesh.update(calc_edges=True)
+    pristine = bmesh.new()
+    pristine.from_mesh(mesh)
+    pristine.verts.ensure_lookup_table()
+    pristine.edges.ensure_lookup_table()
+    evaluated = mesh.copy()
+    kept, seconds = [], 0.0
+    for frame in frames:
+        evaluated.vertices.foreach_set("co", frame.astype(np.float32).ravel())
+        t0 = time.perf_counter()
+        stretched, compressed = addon.compute_tension(pristine, evaluated, range(model.n_vertices))
+        seconds += time.perf_counter() - t0
+        kept.append({v.index: t for d in (stretched, compressed) for v, t in d.items()})
+    pristine.free()
+    return seconds / len(frames), kept
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
-    ap.add_argument("--loop-frames", type=int, default=3)
+    ap.add_argument("--addon-frames", type=int, default=3)
     ap.add_argument(
         "--ict", default=os.environ.get("ICT_FACEKIT", ROOT.parent / "shared" / "ict-facekit")
     )
+    ap.add_argument(
+        "--addon", type=Path, default=ROOT.parent / "shared" / "reference" / "mesh-tension"
+    )
     args = ap.parse_args()
 
-    if (Path(args.ict) / "FaceXModel").exists():
-        from stages.facemodel.ict import load_ict
+    import bpy  # noqa: F401 - before anything that may load pymeshlab
+    import numba
 
-        model = load_ict(args.ict, progress=lambda *_: None)
-    else:
-        from stages.facemodel.demo import build_demo_model
+    from stages import tension_jit
+    from stages.facemodel.ict import load_ict
+    from stages.tension import (
+        TensionOperator,
+        TensionParams,
+        VertexGraph,
+        _paper_block,
+        _split,
+        weights,
+    )
 
-        print(f"ICT model not found at {args.ict}: using the demo model")
-        model = build_demo_model()
+    if not tension_jit.available():
+        sys.exit("numba is not installed (or TENSION_KERNEL=numpy): nothing to compare")
+    model = load_ict(args.ict, progress=lambda *_: None)
     rng = np.random.default_rng(0)
     X = len(model.expression_names)
     w = rng.uniform(0, 1, size=(args.frames, X)) * (rng.uniform(size=(args.frames, X)) < 0.15)
     frames = model.vertices(expression=w).astype(np.float32)
-    e = model.edges
-    V = model.n_vertices
-    print(f"mesh: {model.name}, {V} vertices, {len(e)} edges, {args.frames} frames")
+    e, V, F = model.edges, model.n_vertices, args.frames
+    print(f"mesh: {model.name}, {V} vertices, {len(e)} edges, {F} float32 frames")
+    us = 1e6 / F
+
+    op = TensionOperator(model.template, e, np.float32)
+    op.frame_major(frames[:2])  # compile (or load the cached kernel)
+    numpy_s, reference = best_of(lambda: op.vertex_major(frames).T)
+    print(f"tension, numpy reference: {numpy_s * us:.0f} us/frame")
+    for threads in (1, 2):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        jit_s, t = best_of(lambda: op.frame_major(frames))
+        print(
+            f"tension, compiled, {numba.get_num_threads()} thread(s): {jit_s * us:.0f} us/frame "
+            f"({numpy_s / jit_s:.1f}x numpy; max |diff| {np.abs(t - reference).max():.1e})"
+        )
+    addon = load_addon(args.addon)
+    if addon is None:
+        print(f"add-on not found at {args.addon}: no add-on reference")
+    else:
+        per, kept = addon_tension(addon, model, frames[: args.addon_frames])
+        err = max(
+            np.abs(np.array(list(k.values())) - t[i, list(k.keys())]).max()
+            for i, k in enumerate(kept)
+        )
+        print(
+            f"tension, the add-on's compute_tension: {per * 1e3:.0f} ms/frame over "
+            f"{args.addon_frames} frames; compiled (2 threads) is {per / jit_s * F:.0f}x faster; "
+            f"largest difference where the add-on keeps a value: {err:.1e}"
+        )
 
     graph = VertexGraph(e, V)
     for label, params in [
         ("no propagation", TensionParams()),
         ("2 dilation iterations each", TensionParams(1.0, 0.0, 2, 2)),
     ]:
-        tension(model.template, frames[:10], e)  # warm-up
-        tracemalloc.start()
-        t0 = time.perf_counter()
-        t = tension(model.template, frames, e)
-        t1 = time.perf_counter()
-        c, x = weights(t, e, params, graph=graph)
-        t2 = time.perf_counter()
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        per = (t2 - t0) / args.frames * 1e6
-        t3 = time.perf_counter()
-        weights_addon(t, e, params, graph=graph)
-        addon_per = (time.perf_counter() - t3) / args.frames * 1e6
+        ref_s, (c_ref, _) = best_of(lambda p=params: _split(t, e, p, graph, _paper_block))
+        new_s, (c, _) = best_of(lambda p=params: weights(t, e, p, graph))
         print(
-            f"{label}: tension {(t1 - t0) / args.frames * 1e6:.0f} us/frame, weights "
-            f"{(t2 - t1) / args.frames * 1e6:.0f} us/frame, total {per:.0f} us/frame, "
-            f"peak traced memory {peak / 2**20:.0f} MiB (frames array itself "
-            f"{frames.nbytes / 2**20:.0f} MiB); the add-on's weighting (weights_addon) "
-            f"{addon_per:.0f} us/frame"
+            f"weights, {label}: {new_s * us:.0f} us/frame, numpy reference {ref_s * us:.0f} "
+            f"us/frame ({ref_s / new_s:.1f}x; max |diff| {np.abs(c - c_ref).max():.1e})"
         )
-
-    rest = model.template.tolist()
-    vertex_edges = [[] for _ in range(V)]
-    for a, b in e.tolist():
-        vertex_edges[a].append((a, b))
-        vertex_edges[b].append((a, b))
-    t0 = time.perf_counter()
-    for k in range(args.loop_frames):
-        ref = loop_tension(rest, frames[k].tolist(), vertex_edges)
-    loop_per = (time.perf_counter() - t0) / args.loop_frames * 1e6
-    np.testing.assert_allclose(
-        ref, tension(model.template, frames[args.loop_frames - 1], e), atol=1e-5
-    )
-    t0 = time.perf_counter()
-    tension(model.template, frames, e)
-    vec_per = (time.perf_counter() - t0) / args.frames * 1e6
-    print(
-        f"python loop: {loop_per:.0f} us/frame; vectorised tension {vec_per:.0f} us/frame; "
-        f"speed-up {loop_per / vec_per:.0f}x (loop result matches to 1e-5)"
-    )
 
 
 if __name__ == "__main__":
