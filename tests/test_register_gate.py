@@ -20,6 +20,7 @@ import pytest
 
 from stages.errors import InputError
 from stages.imageio import read_image, write_image
+from stages.landmarks import IBUG_GROUPS, IBUG_MIRROR, diagnose_order, point_name
 from stages.mesh import Mesh, read_mesh, write_mesh
 from stages.register import read_registration, register_scan, run_register
 from stages.register.gate import (
@@ -38,11 +39,12 @@ S = 64  # texture size of the tiny data set
 QUIET = {"progress": lambda *_: None}
 
 #: iBUG-68 label of every point's mirror image (left <-> right).
-MIRROR_LABELS = np.r_[
-    16:-1:-1, 26:21:-1, 21:16:-1, 27:31, 35:30:-1,
-    [45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40],
-    54:47:-1, 59:54:-1, 64:59:-1, 67:64:-1,
-]  # fmt: skip
+MIRROR_LABELS = IBUG_MIRROR
+
+#: iBUG-68 groups in another order, each group's points in order (as another package lists them).
+GROUP_ORDER = np.concatenate(
+    [np.arange(a, b) for _, a, b in (IBUG_GROUPS[i] for i in (7, 0, 5, 6, 1, 2, 3, 4, 8))]
+)
 
 
 @pytest.fixture(scope="module")
@@ -170,6 +172,10 @@ PROBES = {
     ),
     "landmarks-eyes-swapped": (
         lambda d: _landmarks(d, lambda p: p[np.r_[0:36, 42:48, 36:42, 48:68]]),
+        {"landmark_residual"},
+    ),
+    "landmarks-groups-reordered": (
+        lambda d: _landmarks(d, lambda p: p[GROUP_ORDER]),
         {"landmark_residual"},
     ),
     "albedo-black": (_black_albedo, {"albedo_signal"}),
@@ -328,3 +334,56 @@ def test_json_safe():
         json.dumps(json_safe(doc), allow_nan=False)
         == '{"a": null, "b": [1.0, null, null], "c": [0, 1]}'
     )
+
+
+# ---------------------------------------------------------------------------- landmark order
+def test_mirror_order_pairs_points_across_the_midline(demo_model):
+    lm = demo_model.template[demo_model.landmarks]
+    assert sorted(IBUG_MIRROR) == list(range(68))
+    np.testing.assert_array_equal(IBUG_MIRROR[IBUG_MIRROR], np.arange(68))  # an involution
+    mid = lm[:, 0].mean()
+    # a point and its mirror lie on opposite sides of the face's midline, at the same height
+    np.testing.assert_allclose(lm[IBUG_MIRROR, 0] - mid, -(lm[:, 0] - mid), atol=0.15)
+    np.testing.assert_allclose(lm[IBUG_MIRROR, 1], lm[:, 1], atol=0.15)
+    assert point_name(0) == "jaw 1" and point_name(36) == "right_eye 1"
+    assert point_name(67) == "inner_lip 8"
+    with pytest.raises(ValueError):
+        point_name(68)
+
+
+@pytest.mark.parametrize(
+    "name, fn, expected",
+    [
+        ("mirrored", lambda p: p[IBUG_MIRROR], "in left/right mirrored order they fit"),
+        ("groups", lambda p: p[GROUP_ORDER], "whole iBUG groups in another order (outer_lip "
+         "at 0-11, jaw at 12-28, right_eye at 29-34"),
+        ("shifted", lambda p: np.roll(p, 3, axis=0), "every label is shifted by 3"),
+        ("shuffled", lambda p: p[np.random.default_rng(5).permutation(68)],
+         "in another order they fit"),
+        ("other", lambda p: np.random.default_rng(5).normal(size=(68, 3)),
+         "no order of the 68 points fits either"),
+    ],
+)  # fmt: skip
+def test_diagnose_order_says_what_is_wrong(lib, name, fn, expected):
+    """The order search on the simulated scan's own landmarks (mm, the scan's frame)."""
+    from stages.register.phases import bbox_diagonal
+
+    model = lib["model"]
+    with open(lib["root"] / "lib" / "ann" / "neutral" / "landmarks.json") as fh:
+        points = 10.0 * np.asarray(json.load(fh)["points"])
+    base = model.template[model.landmarks]
+    diag = bbox_diagonal(model.template[model.regions["face"]])
+    good = diagnose_order(base, points, diag, 5.0)
+    text = diagnose_order(base, fn(points), diag, 5.0)
+    assert text.startswith("worst points ") and expected in text, text
+    assert text != good
+
+
+def test_groups_reordered_named_before_the_fit(lib, tmp_path):
+    d = _probe(lib, "landmarks-groups-reordered", tmp_path)
+    with pytest.raises(RegistrationRejected) as err:
+        register_scan(lib["model"], d, texture_size=S, **QUIET)
+    msg = str(err.value)
+    assert "landmark_residual (rigid)" in msg and "max_rigid_landmark_residual_percent" in msg
+    assert "whole iBUG groups in another order (outer_lip at 0-11, jaw at 12-28" in msg, msg
+    assert msg.count("landmark_residual (") == 1  # one check, one message

@@ -32,19 +32,8 @@ from stages.dataset.shards import (
     read_truth,
 )
 from stages.errors import InputError
+from stages.landmarks import IBUG_GROUPS
 
-#: iBUG-68 groups: name and 0-based point range (``right`` is the subject's right).
-IBUG_GROUPS = (
-    ("jaw", 0, 17),
-    ("right_brow", 17, 22),
-    ("left_brow", 22, 27),
-    ("nose_bridge", 27, 31),
-    ("nose_base", 31, 36),
-    ("right_eye", 36, 42),
-    ("left_eye", 42, 48),
-    ("outer_lip", 48, 60),
-    ("inner_lip", 60, 68),
-)
 #: Groups drawn as closed loops in the skeleton.
 _CLOSED = {"right_eye", "left_eye", "outer_lip", "inner_lip"}
 

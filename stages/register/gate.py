@@ -20,7 +20,12 @@ The checks (distances are percentages of the model's face bounding-box diagonal)
     With landmarks: the pose's scale against the landmarks-only Umeyama scale of the model's
     landmarks onto ``landmarks.json``, within ``1 / max_scale_ratio .. max_scale_ratio``.
 ``landmark_residual``
-    With landmarks, after the fit: the RMS landmark distance left by a landmarks-only
+    With landmarks, after the rigid alignment: the RMS landmark distance left by a
+    landmarks-only similarity of the starting shape's landmarks (the model's mean face, or the
+    identity's registered neutral) onto ``landmarks.json``, at most
+    ``max_rigid_landmark_residual_percent``; a wrong label order fails here, before the fit,
+    and the message names the worst points and what fits instead (the mirror order, whole
+    groups moved, shifted labels: :func:`stages.landmarks.diagnose_order`). After the fit: the RMS landmark distance left by a landmarks-only
     similarity (Umeyama) of the fitted mesh's 68 landmarks onto ``landmarks.json``, at most
     ``max_landmark_residual_percent``. Landmarks in another label order, mirrored or from
     another scan cannot be brought onto the fitted face by any similarity.
@@ -52,6 +57,8 @@ check                  good scans           broken scans                    defa
 ``scale_ratio``        0.92 - 1.06          0 - 0.80, 1.27 - 5.6            1/1.25 - 1.25
 ``landmark_residual``  0.33 - 0.54 %        1.6 % and more (label order:    1.5 %
                                             2.8 % and more)
+rigid, mean face       0.44 - 2.05 %        mirrored order 14 - 26 %,       5 %
+                                            groups reordered 38 - 127 %
 ``face_coverage``      0.70 - 0.97          0 - 0.49                        0.5
 ``texture_coverage``   0.55 - 0.81          0 - 0.46                        0.3
 ``albedo_signal``      0.998 - 1            0 (a black albedo)              0.9
@@ -70,6 +77,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from stages.errors import InputError
+from stages.landmarks import diagnose_order
 from stages.schema import defaults, merged, section
 
 from .rigid import Similarity, umeyama
@@ -159,14 +167,28 @@ def _landmark_fit(src: np.ndarray, dst: np.ndarray, diag: float) -> tuple[Simila
     return T, float(100 * np.sqrt(np.mean(d**2)) / diag)
 
 
-def pose_metrics(pose: Similarity, base_landmarks, scan_landmarks, diag: float) -> dict:
+def _diagnosis(model_landmarks, scan_landmarks, diag, residual, bound) -> str | None:
+    """:func:`stages.landmarks.diagnose_order` when ``residual`` exceeds ``bound``."""
+    if bound is None or residual is None or residual <= bound:
+        return None
+    return diagnose_order(np.asarray(model_landmarks), np.asarray(scan_landmarks), diag, bound)
+
+
+def pose_metrics(
+    pose: Similarity, base_landmarks, scan_landmarks, diag: float, diagnose_above=None
+) -> dict:
     """Metrics of a pose (model -> scan): its scale and validity, and with landmarks the
-    landmarks-only Umeyama scale of ``base_landmarks`` (68, 3) onto ``scan_landmarks``.
+    landmarks-only Umeyama scale of ``base_landmarks`` (68, 3) onto ``scan_landmarks`` and the
+    RMS landmark distance it leaves.
+
+    ``diagnose_above``: a residual (percent) above which ``landmark_diagnosis`` says what is
+    wrong with the landmarks (:func:`stages.landmarks.diagnose_order`).
 
     Returns
     -------
-    dict with ``scale``, ``pose_finite``, ``pose_proper``, ``landmark_scale`` and
-    ``scale_ratio`` (None without landmarks)
+    dict with ``scale``, ``pose_finite``, ``pose_proper``, ``landmark_scale``,
+    ``scale_ratio``, ``landmark_rigid_residual_percent`` and ``landmark_diagnosis`` (None
+    without landmarks)
     """
     R, t, s = np.asarray(pose.R, float), np.asarray(pose.t, float), float(pose.scale)
     finite = bool(np.isfinite(R).all() and np.isfinite(t).all() and math.isfinite(s))
@@ -177,10 +199,16 @@ def pose_metrics(pose: Similarity, base_landmarks, scan_landmarks, diag: float) 
         "pose_proper": proper,
         "landmark_scale": None,
         "scale_ratio": None,
+        "landmark_rigid_residual_percent": None,
+        "landmark_diagnosis": None,
     }
     if scan_landmarks is not None:
-        T, _ = _landmark_fit(base_landmarks, scan_landmarks, diag)
+        T, res = _landmark_fit(base_landmarks, scan_landmarks, diag)
         out["landmark_scale"] = _finite(T.scale)
+        out["landmark_rigid_residual_percent"] = _finite(res)
+        out["landmark_diagnosis"] = _diagnosis(
+            base_landmarks, scan_landmarks, diag, _finite(res), diagnose_above
+        )
         if finite and T.scale > 0:
             out["scale_ratio"] = _finite(s / T.scale)
     return out
@@ -198,6 +226,7 @@ def fit_metrics(
     n_covered_skin: int,
     covered_distance: float,
     diag: float,
+    diagnose_above=None,
 ) -> dict:
     """Every metric of the finished registration (see the module docstring).
 
@@ -217,12 +246,18 @@ def fit_metrics(
     n_covered_skin : int
     covered_distance, diag : float
         Model units.
+    diagnose_above : float, optional
+        Fitted landmark residual (percent) above which ``landmark_diagnosis`` says what is
+        wrong with the landmarks.
     """
     out = pose_metrics(pose, base_landmarks, scan_landmarks, diag)
     out["landmark_residual_percent"] = None
     if scan_landmarks is not None:
         _, res = _landmark_fit(fitted_landmarks, scan_landmarks, diag)
         out["landmark_residual_percent"] = _finite(res)
+        out["landmark_diagnosis"] = _diagnosis(
+            fitted_landmarks, scan_landmarks, diag, _finite(res), diagnose_above
+        )
     out["face_coverage"] = _finite(report["coverage_face"])
     # the report's distances take the sign of the pose's scale (a reflection makes them negative)
     out["residual_median_percent"] = _finite(abs(report["residual_median_percent"]))
@@ -262,6 +297,29 @@ _BOUNDS = [
 ]  # fmt: skip
 
 
+def _judge_landmarks(m: dict, g: dict) -> list[tuple[str, str]]:
+    """The landmark residual: against the starting shape (rigid) or the fitted face (fit)."""
+    if m["landmark_scale"] is None:
+        return []
+    if "landmark_residual_percent" in m:
+        res, key, what = m["landmark_residual_percent"], "max_landmark_residual_percent", "fitted"
+    else:
+        res, key = m["landmark_rigid_residual_percent"], "max_rigid_landmark_residual_percent"
+        what = "starting shape's"
+    bound = g[key]
+    if bound is None or (res is not None and res <= bound):
+        return []
+    shown = "NaN" if res is None else f"{res:.3g}%"
+    found = m.get("landmark_diagnosis") or (
+        "landmarks in another label order, mirrored, or of another scan"
+    )
+    return [
+        ("landmark_residual", f"landmarks.json lies {shown} of the face diagonal (RMS) from the "
+         f"{what} landmarks after a landmarks-only similarity, above registration.gate.{key} "
+         f"{bound:.3g}%: {found}")
+    ]  # fmt: skip
+
+
 def _judge(m: dict, g: dict) -> list[tuple[str, str]]:
     """``[(check, message)]`` of the failed checks of metrics ``m`` under thresholds ``g``."""
     fails = []
@@ -282,17 +340,7 @@ def _judge(m: dict, g: dict) -> list[tuple[str, str]]:
                  f"(Umeyama) scale {m['landmark_scale']:.5g}, outside 1/{bound:.3g}x to "
                  f"{bound:.3g}x (registration.gate.max_scale_ratio)")
             )  # fmt: skip
-    bound = g["max_landmark_residual_percent"]
-    if bound is not None and m["landmark_scale"] is not None and "landmark_residual_percent" in m:
-        res = m["landmark_residual_percent"]
-        if res is None or res > bound:
-            shown = "NaN" if res is None else f"{res:.3g}%"
-            fails.append(
-                ("landmark_residual", f"landmarks.json lies {shown} of the face diagonal (RMS) "
-                 "from the fitted face's landmarks after a landmarks-only similarity, above "
-                 f"registration.gate.max_landmark_residual_percent {bound:.3g}%: landmarks in "
-                 "another label order, mirrored, or of another scan")
-            )  # fmt: skip
+    fails += _judge_landmarks(m, g)
     for check, metric, key, what, fmt, is_max in _BOUNDS:
         if metric not in m:  # a later stage's metric, or nothing baked
             continue

@@ -225,7 +225,13 @@ def register_scan(
     checks = Gate(thresholds, mode, scan.paths["mesh"], progress)
     rigid = rigid_alignment(model, scan, problem, p, progress)
     base_landmarks = problem.base[model.landmarks]
-    checks.check("rigid", pose_metrics(rigid.pose, base_landmarks, scan.landmarks, problem.diag))
+    checks.check(
+        "rigid",
+        pose_metrics(
+            rigid.pose, base_landmarks, scan.landmarks, problem.diag,
+            thresholds["max_rigid_landmark_residual_percent"],
+        ),
+    )  # fmt: skip
     fit = model_fit(model, scan, problem, rigid, p, progress)
     refined = refine_fit(model, problem, fit, p)
     textures, bake_seconds = bake_textures(
@@ -253,6 +259,7 @@ def register_scan(
         int(refined.covered.sum()),
         p["covered_distance"] * problem.diag,
         problem.diag,
+        thresholds["max_landmark_residual_percent"],
     )
     checks.check("fit", metrics)
     report["gate"] = checks.as_dict()

@@ -249,6 +249,7 @@ properties:
           bounding-box diagonal. A reflected or non-finite pose always fails.
         properties:
           max_scale_ratio: {type: [number, "null"], minimum: 1, default: 1.25, description: "Largest ratio, either way, of the pose's scale to the landmarks-only (Umeyama) scale of the model's landmarks onto landmarks.json (scans with landmarks)."}
+          max_rigid_landmark_residual_percent: {type: [number, "null"], minimum: 0, default: 5.0, description: "Largest RMS landmark distance left by a landmarks-only similarity (Umeyama) of the starting shape's landmarks (the model's mean face, or the identity's registered neutral) onto landmarks.json, checked before the fit; the message names the worst points and tests the mirror order and other orders (scans with landmarks)."}
           max_landmark_residual_percent: {type: [number, "null"], minimum: 0, default: 1.5, description: "Largest RMS landmark distance left by a landmarks-only similarity (Umeyama) of the fitted mesh's landmarks onto landmarks.json: landmarks in another label order, mirrored or of another scan leave more (scans with landmarks)."}
           min_face_coverage: {type: [number, "null"], minimum: 0, maximum: 1, default: 0.5, description: "Smallest share of the model's face vertices with a scan point within registration.params.covered_distance."}
           min_texture_coverage: {type: [number, "null"], minimum: 0, maximum: 1, default: 0.3, description: "Smallest share of the skin tiles' island texels the bake covers, all skin tiles together (when textures are baked)."}
