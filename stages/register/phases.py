@@ -299,7 +299,7 @@ def model_fit(
             surface.vnormals,
             scan.uvs,
             scan.uv_tris,
-            scan.displacement,
+            model_unit_displacement(model, scan, pose.scale),
             pose.scale,
             sigma=p["measured_blur"],
             ignore=scan.edit,
@@ -393,6 +393,17 @@ def refine_fit(model: FaceModel, problem: Problem, fit: FitResult, p: dict) -> R
     return Refinement(vertices, normals, covered, residuals, seconds)
 
 
+def model_unit_displacement(model: FaceModel, scan: Scan, pose_scale: float) -> np.ndarray:
+    """The scan's displacement map in model units (``scan.json`` may store it in another unit:
+    a length unit, or the mesh's own, converted by the pose's scale)."""
+    if scan.meta is None:
+        return scan.displacement
+    factor = scan.meta.displacement_factor(model.meta.get("units"), abs(float(pose_scale)))
+    if factor == 1.0:
+        return scan.displacement
+    return (scan.displacement * np.float32(factor)).astype(np.float32)
+
+
 def bake_textures(
     model: FaceModel,
     scan: Scan,
@@ -425,6 +436,7 @@ def bake_textures(
         surface_model = SurfaceQuery(fit.pose.inverse_apply(scan.vertices), scan.tris)
         if flipped:
             surface_model.flip_normals()
+        displacement = model_unit_displacement(model, scan, fit.pose.scale)
         for tile in model.skin_tiles:  # a handful of UDIM tiles
             textures[tile] = bake_tile(
                 bake_vertices,
@@ -438,7 +450,7 @@ def bake_textures(
                 scan.uvs,
                 scan.uv_tris,
                 scan.albedo,
-                scan.displacement,
+                displacement,
                 p["bake_distance"] * problem.diag,
                 edit=scan.edit,
                 pad=int(p["pad"]),

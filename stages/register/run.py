@@ -224,6 +224,8 @@ def register_scan(
     problem = setup_problem(model, p, inputs.is_neutral, inputs.identity, inputs.offsets)
     checks = Gate(thresholds, mode, scan.paths["mesh"], progress)
     rigid = rigid_alignment(model, scan, problem, p, progress)
+    if scan.meta is not None:  # scan.json's declared unit against the registration's scale
+        scan.meta.check_scale(model.meta.get("units"), abs(rigid.pose.scale))
     base_landmarks = problem.base[model.landmarks]
     checks.check(
         "rigid",

@@ -4,8 +4,10 @@ Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB: EXR or
 as linear values; 8- or 16-bit PNG, JPEG or TIFF as sRGB, decoded to linear on reading),
 ``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
 ``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame,
-and an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
-repair, any nonzero first channel; usually only beside the neutral scan).
+an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
+repair, any nonzero first channel; usually only beside the neutral scan), and an optional
+``scan.json`` (:mod:`stages.register.metadata`: units, axes, colour spaces, the displacement's
+unit, scale and midlevel).
 Every problem is one :class:`stages.errors.InputError` naming the file.
 """
 
@@ -18,9 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stages.errors import InputError
-from stages.imageio import is_display_encoded, read_image, srgb_to_linear
+from stages.imageio import is_display_encoded, read_image
 from stages.mesh import read_mesh
 from stages.mesh.topology import edge_face_counts
+
+from .metadata import ScanMetadata, read_metadata
 
 __all__ = ["Scan", "check_atlas_uvs", "find_file", "load_scan", "read_landmarks"]
 
@@ -49,7 +53,12 @@ class Scan:
     edit : (H'', W'') float32 or None
         The artist's edit layer in [0, 1] (1 = repair this texel).
     paths : dict of str -> str
-        ``mesh``, ``albedo``, ``displacement``, ``landmarks`` and ``edit`` (when present).
+        ``mesh``, ``albedo``, ``displacement``, ``landmarks``, ``edit`` and ``metadata`` (when
+        present).
+    meta : ScanMetadata or None
+        ``scan.json`` (or its defaults). The vertices and landmarks are already turned into the
+        model's axes, the albedo is linear and the displacement decoded (midlevel, scale); its
+        unit is converted when baking.
     """
 
     vertices: np.ndarray
@@ -61,6 +70,7 @@ class Scan:
     landmarks: np.ndarray | None = None
     edit: np.ndarray | None = None
     paths: dict = field(default_factory=dict)
+    meta: ScanMetadata | None = None
 
 
 #: How far (in UV units) a scan UV may lie outside [0, 1] (rounding of an atlas edge).
@@ -169,6 +179,7 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
             break
     if mesh_path is None:
         raise InputError("no scan.obj or scan.ply in the scan folder", scan_dir)
+    meta = read_metadata(scan_dir)
     mesh = read_mesh(mesh_path)
     v = mesh.vertices
     if not np.isfinite(v).all():
@@ -205,15 +216,21 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     albedo_path = find_file(scan_dir, "albedo")
     disp_path = find_file(scan_dir, "displacement")
     albedo = _read_texture(albedo_path, "albedo", (3, 4))[..., :3]
-    if is_display_encoded(albedo_path):  # photographs' 8-bit colour is sRGB-encoded
-        albedo = srgb_to_linear(albedo).astype(np.float32)
-    disp = _read_texture(disp_path, "displacement", (1,))[..., 0]
+    # photographs' 8-bit colour is sRGB-encoded (scan.json may say otherwise)
+    albedo = meta.decode_albedo(albedo, is_display_encoded(albedo_path))
+    disp = meta.decode_displacement(_read_texture(disp_path, "displacement", (1,))[..., 0])
     paths = {"mesh": mesh_path, "albedo": albedo_path, "displacement": disp_path}
+    if meta.path is not None:
+        paths["metadata"] = meta.path
     landmarks = None
     lm_path = os.path.join(scan_dir, "landmarks.json")
     if os.path.exists(lm_path):
         landmarks = read_landmarks(lm_path)
         paths["landmarks"] = lm_path
+    turn = meta.rotation()
+    if not np.array_equal(turn, np.eye(3)):  # scan.json: other axes than the model's
+        v = np.asarray(v, dtype=np.float64) @ turn.T
+        landmarks = None if landmarks is None else landmarks @ turn.T
     edit = None
     if any(os.path.exists(os.path.join(scan_dir, "edit_mask" + e)) for e in TEXTURE_EXTENSIONS):
         paths["edit"] = find_file(scan_dir, "edit_mask")
@@ -229,4 +246,5 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
         landmarks=landmarks,
         edit=edit,
         paths=paths,
+        meta=meta,
     )
