@@ -307,6 +307,9 @@ def _obj_cases():
         ("short vn", tri + "vn 0 1\n", 4, "normal line has 2 numbers"),
         ("crlf", "v 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nf 1 2 9\r\n", 4, "vertex 9"),
         ("indented", tri + "   f 1 2 7\n", 4, "vertex 7"),
+        # a file cut in the middle of a number parses; only the missing line end shows it
+        ("cut in a face", tri + uv3 + "f 1/1 2/2 3/3\nf 3/3 2/2 1/", 8, "ends inside a record"),
+        ("cut in a vertex", tri + "v 0.5 0.2", 4, "ends inside a record"),
     ]
 
 
@@ -695,3 +698,13 @@ def test_ict_neutral_mesh(ict_path, tmp_path):
     assert back.faces == mesh.faces
     np.testing.assert_array_equal(back.vertices, mesh.vertices)
     np.testing.assert_array_equal(back.uvs[back.uv_faces.indices], mesh.uvs[mesh.uv_faces.indices])
+
+
+def test_obj_without_final_line_end_after_other_statements(tmp_path):
+    """Only geometry records must end with a newline: a trailing comment or group may not."""
+    path = tmp_path / "ok.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n# exported")
+    assert len(read_obj(path).faces) == 1
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3")
+    with pytest.raises(InputError, match=r"ok.obj:4: the file ends inside a record"):
+        read_obj(path, vertices_only=True)

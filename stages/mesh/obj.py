@@ -67,6 +67,26 @@ def _normalise_newlines(data: bytes) -> bytes:
     return data
 
 
+#: Records whose last line must end with a line end (a cut file ends inside one).
+_RECORDS = (b"v", b"vt", b"vn", b"f")
+
+
+def _check_complete(path: str, data: bytes) -> None:
+    """Refuse a file whose last geometry record has no line end: a file cut in the middle of
+    a number still parses (``f 1/1 2/2 3/3`` cut to ``f 1/1 2/2 3/``, ``12`` to ``1``), so
+    the missing line end is the only sign of the cut."""
+    if not data or data.endswith(b"\n"):
+        return
+    last = data[data.rfind(b"\n") + 1 :].split(None, 1)
+    if last and last[0] in _RECORDS:
+        raise InputError(
+            "the file ends inside a record: its last line has no line end (a truncated file?); "
+            "OBJ records end with a newline",
+            path,
+            data.count(b"\n") + 1,
+        )
+
+
 def _decode(raw: bytes) -> str:
     return raw.decode("utf-8", errors="replace").strip()
 
@@ -174,11 +194,13 @@ def read_obj(path, vertices_only: bool = False) -> Mesh:
     Raises
     ------
     InputError
-        For a missing file, a file without vertices, or a malformed statement; the message
-        names the file and the 1-based line.
+        For a missing file, a file without vertices, a malformed statement, or a last
+        geometry record without a line end (a cut file); the message names the file and the
+        1-based line.
     """
     path = os.fspath(path)
     data = _normalise_newlines(read_bytes(path))
+    _check_complete(path, data)
     if vertices_only:
         return _read_vertices_only(path, data)
     return _read_full(path, data)
