@@ -464,6 +464,11 @@ def bake_textures(
     return textures, time.perf_counter() - t0
 
 
+#: Registration QA: a covered face vertex farther than this from the scan (percent of the face
+#: diagonal, about 1 mm on an adult face) counts as far in the report's ``far_share_face``.
+FAR_PERCENT = 0.5
+
+
 def registration_report(
     model: FaceModel,
     scan: Scan,
@@ -497,6 +502,11 @@ def registration_report(
         "residual_median_percent": 100 * median / diag_reg,
         "residual_p95_percent": 100 * p95 / diag_reg,
         "coverage_face": float(covered[face].mean()),
+        # covered face vertices farther from the scan than FAR_PERCENT of the face diagonal
+        "far_percent": FAR_PERCENT,
+        "far_share_face": float(np.mean(res_face > FAR_PERCENT / 100 * diag_reg))
+        if res_face.size
+        else float("nan"),
         "coverage_skin": float(covered[problem.skin].mean()),
         "texture_coverage": {
             str(t): float(d["coverage"].sum() / max(d["inside"].sum(), 1))
