@@ -338,6 +338,43 @@ def _landmarks_count(c):
     return (*c.register(c.neutral), c.neutral / "landmarks.json")
 
 
+def _landmarks_67(c):
+    pts = json.loads((c.neutral / "landmarks.json").read_text())["points"][:67]
+    (c.neutral / "landmarks.json").write_text(json.dumps({"points": pts}))
+    return (*c.register(c.neutral), c.neutral / "landmarks.json")
+
+
+def _landmarks_groups(c):
+    from stages.landmarks import IBUG_GROUPS
+
+    doc = json.loads((c.neutral / "landmarks.json").read_text())
+    order = np.concatenate([np.arange(a, b) for _, a, b in IBUG_GROUPS[::-1]])
+    doc["points"] = np.asarray(doc["points"])[order].tolist()
+    (c.neutral / "landmarks.json").write_text(json.dumps(doc))
+    return (*c.register(c.neutral), c.neutral / "scan.obj")
+
+
+def _obj_cut(c):
+    path = c.neutral / "scan.obj"
+    path.write_bytes(path.read_bytes().rstrip(b"\n")[:-2])
+    return (*c.register(c.neutral), path)
+
+
+def _metadata_colour_space(c):
+    (c.neutral / "scan.json").write_text(json.dumps({"albedo": {"colour_space": "aces"}}))
+    return (*c.register(c.neutral), c.neutral / "scan.json")
+
+
+def _metadata_wrong_units(c):
+    from stages.register import register_scan
+
+    s = abs(register_scan(c.model, c.neutral, texture_size=0, progress=lambda *_: None)
+            .transform.scale)  # fmt: skip
+    wrong = "m" if s > 0.1 else "mm"  # a unit the mesh's scale rules out (the model is in cm)
+    (c.neutral / "scan.json").write_text(json.dumps({"units": wrong}))
+    return (*c.register(c.neutral), c.neutral / "scan.json")
+
+
 def _wrong_topology_neutral(c):
     npz = c.registration(c.root / "neutral.npz", np.zeros((10, 3)))
     return (*c.register(c.smile, neutral_npz=npz), npz)
@@ -509,6 +546,17 @@ CASES = [
          r"cannot read landmarks JSON", _landmarks_json),
     Case("landmarks-count", "register", "landmarks.json with 10 points",
          r"(?i)68", _landmarks_count),
+    Case("landmarks-67", "register", "landmarks.json with 67 points",
+         r"expected 68 landmark points of 3 coordinates, got shape \(67, 3\)", _landmarks_67),
+    Case("landmarks-groups-reordered", "register", "landmark groups listed in reverse order",
+         r"landmark_residual \(rigid\): .*whole iBUG groups in another order", _landmarks_groups),
+    Case("obj-cut-mid-record", "register", "scan.obj cut inside its last face",
+         r"the file ends inside a record", _obj_cut),
+    Case("metadata-colour-space", "register", "scan.json with an unknown albedo colour space",
+         r"scan metadata albedo\.colour_space: 'aces' is not one of", _metadata_colour_space),
+    Case("metadata-wrong-units", "register", "scan.json declares a unit the mesh's scale rules out",
+         r"units is '(m|mm)', but the registered face is .*the mesh looks like",
+         _metadata_wrong_units),
     Case("neutral-wrong-topology", "register",
          "expression scan registered against a neutral of another topology (10 vertices)",
          r"registered neutral has 10 vertices, the model has \d+", _wrong_topology_neutral),
