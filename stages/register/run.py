@@ -157,6 +157,15 @@ def _read_inputs(
     return ScanInput(scan, is_neutral, identity, offsets, seconds)
 
 
+def _check_rigid(checks: Gate, model, scan, problem, pose, base_landmarks) -> None:
+    """The checks after the rigid alignment: ``scan.json``'s declared unit against the pose's
+    scale, then the quality gate's pose and rigid landmark checks."""
+    if scan.meta is not None:
+        scan.meta.check_scale(model.meta.get("units"), abs(pose.scale))
+    bound = checks.thresholds["max_rigid_landmark_residual_percent"]
+    checks.check("rigid", pose_metrics(pose, base_landmarks, scan.landmarks, problem.diag, bound))
+
+
 def register_scan(
     model: FaceModel,
     scan_dir,
@@ -224,16 +233,8 @@ def register_scan(
     problem = setup_problem(model, p, inputs.is_neutral, inputs.identity, inputs.offsets)
     checks = Gate(thresholds, mode, scan.paths["mesh"], progress)
     rigid = rigid_alignment(model, scan, problem, p, progress)
-    if scan.meta is not None:  # scan.json's declared unit against the registration's scale
-        scan.meta.check_scale(model.meta.get("units"), abs(rigid.pose.scale))
     base_landmarks = problem.base[model.landmarks]
-    checks.check(
-        "rigid",
-        pose_metrics(
-            rigid.pose, base_landmarks, scan.landmarks, problem.diag,
-            thresholds["max_rigid_landmark_residual_percent"],
-        ),
-    )  # fmt: skip
+    _check_rigid(checks, model, scan, problem, rigid.pose, base_landmarks)
     fit = model_fit(model, scan, problem, rigid, p, progress)
     refined = refine_fit(model, problem, fit, p)
     textures, bake_seconds = bake_textures(
