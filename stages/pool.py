@@ -82,3 +82,14 @@ def read_pool(path) -> dict:
         }
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"cannot read the render pool listing ({exc})", path) from None
+
+
+def pool_paths(path) -> list:
+    """Every texture file the listing names, sorted (``[]`` when it cannot be read)."""
+    try:
+        pool = read_pool(path)
+    except InputError:
+        return []
+    return sorted(
+        {p for kinds in pool.values() for tiles in kinds.values() for p in tiles.values()}
+    )

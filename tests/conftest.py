@@ -29,15 +29,65 @@ def copy_workflow(dest: Path) -> Path:
     return dest
 
 
-def run_snakemake(workdir: Path, *args, cores: str = "2", check: bool = True, timeout: int = 900):
-    """Run the real snakemake CLI in ``workdir``; fail with its output tail when it fails."""
+def run_snakemake(
+    workdir: Path, *args, cores: str = "2", check: bool = True, timeout: int = 900, env=None
+):
+    """Run the real snakemake CLI in ``workdir``; fail with its output tail when it fails.
+
+    ``env``: variables set for the run (over this process's environment).
+    """
     cmd = [sys.executable, "-m", "snakemake", "--cores", str(cores), *args]
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    env = None if env is None else {**os.environ, **env}
+    proc = subprocess.run(
+        cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout, env=env
+    )
     if check and proc.returncode != 0:
         raise AssertionError(
             f"{' '.join(cmd)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
         )
     return proc
+
+
+#: A tiny demo run (2 identities, 1 with a posed expression, 64 px textures, 2 render shards of
+#: 2 images at 32 px): the workflow copy that tests/test_faults.py and tests/test_heal.py share.
+TINY_CONFIG = """\
+atlas:
+  preview_size: 128
+model:
+  expressions: [mouthSmile_L, mouthSmile_R, cheekSquint_L, cheekSquint_R, eyeSquint_L,
+                eyeSquint_R, eyeBlink_L, eyeBlink_R]
+scans:
+  identities: 2
+  expression_identities: 1
+  expressions: [smile]
+  texture_size: 64
+render_shards:
+  count: 2
+  images_per_shard: 2
+  variants: [base, full]
+render:
+  resolution: 32
+  samples: 1
+showcase:
+  enabled: false  # its own tests render it (tests/test_render.py)
+evaluate:
+  enabled: false  # these tests plan the pipeline's jobs; the evaluation has its own tests
+"""
+#: The command-line arguments that select :data:`TINY_CONFIG` in a :func:`tiny_workflow` copy.
+TINY = ("--configfile", "config/tiny.yaml")
+
+
+@pytest.fixture(scope="session")
+def tiny_workflow(tmp_path_factory) -> Path:
+    """A workflow copy of :data:`TINY_CONFIG`, built up to (not including) the wrinkle maps.
+
+    Shared by the test modules that run the DAG on it; each of their tests leaves it either
+    so or fully built (``all``), and starts by bringing it to the state it needs.
+    """
+    work = copy_workflow(tmp_path_factory.mktemp("tiny"))
+    (work / "config" / "tiny.yaml").write_text(TINY_CONFIG)
+    run_snakemake(work, "all", *TINY, "--omit-from", "aggregate_wrinkles")
+    return work
 
 
 def ict_root() -> Path:

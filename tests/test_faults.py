@@ -8,8 +8,13 @@ uninterrupted run's.
 Selective reruns: with everything built, adding an identity or changing one parameter plans
 only the jobs that depend on it (``--rerun-triggers`` behaviour).
 
-Every test shares one built workflow copy (module scope); each test brings it back to
-"everything built" before it returns, so the tests do not depend on their order.
+Temporaries: what the killed render job and Snakemake leave in temporary folders (Blender's
+``blender_*``, the renderer's frames, Snakemake's ``snakemake*``) lies in the job's own folder
+under ``.snakemake/tmp`` or is labelled with its dead process, and the rerun removes it.
+
+Every test shares one built workflow copy (the session's, shared with tests/test_heal.py); each
+test brings it back to "everything built" before it returns, so the tests do not depend on
+their order.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -25,33 +31,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import copy_workflow, run_snakemake
+from tests.conftest import TINY, run_snakemake
 from tests.test_workflow import planned_jobs, planned_outputs
 
-TINY = """\
-atlas:
-  preview_size: 128
-model:
-  expressions: [mouthSmile_L, mouthSmile_R, cheekSquint_L, cheekSquint_R, eyeSquint_L,
-                eyeSquint_R, eyeBlink_L, eyeBlink_R]
-scans:
-  identities: 2
-  expression_identities: 1
-  expressions: [smile]
-  texture_size: 64
-render_shards:
-  count: 2
-  images_per_shard: 2
-  variants: [base, full]
-render:
-  resolution: 32
-  samples: 1
-showcase:
-  enabled: false  # its own tests render it (tests/test_render.py)
-evaluate:
-  enabled: false  # these tests plan the pipeline's jobs; the evaluation has its own tests
-"""
-CONFIG = ("--configfile", "config/tiny.yaml")
+CONFIG = TINY
 WRINKLE_TARGETS = ("results/wrinkles/id000/manifest.json", "results/wrinkles/id001/manifest.json")
 
 #: Names of temporaries the stages write before renaming into place (stages.io, render shards,
@@ -60,12 +43,9 @@ TEMPORARY = re.compile(r"(\.partial|\.old-\d+$|^\.textures-)")
 
 
 @pytest.fixture(scope="module")
-def work(tmp_path_factory):
-    """A workflow copy built up to (not including) the wrinkle aggregation."""
-    work = copy_workflow(tmp_path_factory.mktemp("faults"))
-    (work / "config" / "tiny.yaml").write_text(TINY)
-    run_snakemake(work, "all", *CONFIG, "--omit-from", "aggregate_wrinkles")
-    return work
+def work(tiny_workflow):
+    """The shared tiny workflow copy (tests/conftest.py), built at least up to the wrinkle maps."""
+    return tiny_workflow
 
 
 def build_all(work: Path):
@@ -94,17 +74,18 @@ def temporaries(work: Path) -> list:
     )
 
 
-def kill_when(work: Path, args, ready, timeout: float = 300.0):
+def kill_when(work: Path, args, ready, timeout: float = 300.0, env=None):
     """Start snakemake in its own process group, SIGKILL the group once ``ready(log)`` is true.
 
     ``ready`` gets the run's output so far. Returns (what ``ready`` returned, the run's
-    output). Fails if the run ended first.
+    output). Fails if the run ended first. ``env``: variables set for the run.
     """
     log = work / "killed-run.log"
+    env = None if env is None else {**os.environ, **env}
     with open(log, "w") as fh:
         proc = subprocess.Popen(
             [sys.executable, "-m", "snakemake", "--cores", "1", *args, *CONFIG],
-            cwd=work, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+            cwd=work, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env,
         )  # fmt: skip
         deadline = time.monotonic() + timeout
         hit = None
@@ -125,10 +106,10 @@ def kill_when(work: Path, args, ready, timeout: float = 300.0):
     return hit, out
 
 
-def rerun_incomplete(work: Path, *targets) -> str:
+def rerun_incomplete(work: Path, *targets, env=None) -> str:
     """What a user does after a crash: remove the stale lock, rerun the incomplete jobs."""
-    run_snakemake(work, "--unlock", *CONFIG)
-    proc = run_snakemake(work, *targets, "--rerun-incomplete", *CONFIG)
+    run_snakemake(work, "--unlock", *CONFIG, env=env)
+    proc = run_snakemake(work, *targets, "--rerun-incomplete", *CONFIG, env=env)
     return proc.stdout + proc.stderr
 
 
@@ -139,6 +120,7 @@ def finished_rules(output: str) -> list:
 # ------------------------------------------------------------------------------------ faults
 def test_killed_wrinkle_aggregation_reruns_alone_and_matches(work):
     folder = work / "results" / "wrinkles" / "id000"
+    shutil.rmtree(work / "results" / "wrinkles", ignore_errors=True)  # as before the maps
     before_jobs, _ = plan(work, *WRINKLE_TARGETS)
     assert before_jobs == {"aggregate_wrinkles": 1, "graft_wrinkles": 1}
 
@@ -169,7 +151,7 @@ def test_killed_wrinkle_aggregation_reruns_alone_and_matches(work):
     build_all(work)
 
 
-def test_killed_render_shard_reruns_alone_and_matches(work):
+def test_killed_render_shard_reruns_alone_and_matches(work, tmp_path):
     build_all(work)
     renders = work / "results" / "renders"
     variants = ("base", "full")
@@ -181,21 +163,34 @@ def test_killed_render_shard_reruns_alone_and_matches(work):
         images = list((renders / "full").glob(".*-of-2.partial-*/*.png"))
         return len(done) == 1 and images and {"done": done[0], "image": images[0]}
 
-    # rerender every shard (one at a time); kill the second mid-shard
-    hit, out = kill_when(work, ("all", "--forcerun", "render_shard"), second_shard_writing)
+    # rerender every shard (one at a time); kill the second mid-shard. The system's temporary
+    # folder is one of the test's own, to see what the killed processes leave there.
+    system_tmp = {"TMPDIR": str(tmp_path)}
+    hit, out = kill_when(
+        work, ("all", "--forcerun", "render_shard"), second_shard_writing, env=system_tmp
+    )
     done, killed = hit["done"], ({"1-of-2", "2-of-2"} - {hit["done"]}).pop()
     assert finished_rules(out) == ["render_shard"]
     # the killed shard has temporaries but no final folder in any variant
     assert temporaries(work)
     assert not any((renders / v / killed).exists() for v in variants)
+    # Blender's and the renderer's temporaries are in the killed job's own folder; the
+    # system's holds only Snakemake's, labelled with its (dead) process
+    left = sorted(p.name[:7] for p in (work / ".snakemake" / "tmp").glob("render_shard/*/*"))
+    assert left == ["blender", "render-"], left
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith("snakemake")] == []
+    assert all((p / "tension-wrinkles-owner.json").exists() for p in tmp_path.iterdir())
 
     jobs, outputs = plan(work, "all", "--rerun-incomplete")
     assert jobs == {"render_shard": 1, "all": 1}
     assert outputs == [", ".join(f"results/renders/{v}/{killed}" for v in variants)]
 
-    out = rerun_incomplete(work, "all")
+    out = rerun_incomplete(work, "all", env=system_tmp)
     assert finished_rules(out).count("render_shard") == 1
     assert temporaries(work) == []
+    assert "heal: removed " in out and "temporary file(s) or folder(s) that killed runs left" in out
+    assert list(tmp_path.iterdir()) == []  # the dead run's folder removed, the rerun's cleaned
+    assert list((work / ".snakemake" / "tmp").glob("*/*/*")) == []
     interrupted = digests(work, "results/renders")
     assert len(interrupted) > 40 and all(
         any(k.startswith(f"results/renders/{v}/{s}/") for k in interrupted)

@@ -419,6 +419,66 @@ def remove_stale_partials(out_dir, shard_name: str, variants) -> list:
     return removed
 
 
+def read_rgb(folder: str, stem: str) -> np.ndarray:
+    """(H, W, 3) uint8: an image's render as written (``<stem>.png``)."""
+    from stages.imageio import read_image
+
+    rgb = read_image(os.path.join(folder, f"{stem}{IMAGE_SUFFIXES['image']}"), channels=3)
+    return (rgb * 255.0 + 0.5).astype(np.uint8)
+
+
+def read_truth(folder: str, stem: str) -> dict:
+    """An image's ground truth as written (``<stem>_landmarks.json``)."""
+    with open(os.path.join(folder, f"{stem}{IMAGE_SUFFIXES['landmarks']}"), encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def reuse_intact(reuse: dict, folders: dict, stems) -> dict:
+    """Link the intact image files of an earlier render into the new shard folders.
+
+    Parameters
+    ----------
+    reuse : dict
+        variant -> ``(folder, {file name: sha256})``: an earlier render of the shard and what
+        was written there (:func:`stages.records.salvaged`).
+    folders : dict
+        variant -> the new (partial) shard folder.
+    stems : sequence of str
+        The shard's image stems.
+
+    Returns
+    -------
+    dict
+        variant -> the stems whose every file (:data:`IMAGE_SUFFIXES`) has its written sha256
+        and was linked (or copied) into the new folder; an image with any damaged or missing
+        file is left out (rendered again).
+    """
+    from stages.records import sha256
+
+    kept = {}
+    for v, (old, written) in reuse.items():
+        if v not in folders:
+            continue
+        kept[v] = set()
+        for stem in stems:
+            names = [stem + suffix for suffix in IMAGE_SUFFIXES.values()]
+            intact = all(
+                n in written
+                and os.path.isfile(os.path.join(old, n))
+                and sha256(os.path.join(old, n)) == written[n]
+                for n in names
+            )
+            if not intact:
+                continue
+            for n in names:
+                try:
+                    os.link(os.path.join(old, n), os.path.join(folders[v], n))
+                except OSError:
+                    shutil.copy2(os.path.join(old, n), os.path.join(folders[v], n))
+            kept[v].add(stem)
+    return kept
+
+
 def replace_dir(tmp: str, final: str) -> None:
     old = None
     if os.path.exists(final):
@@ -432,6 +492,15 @@ def replace_dir(tmp: str, final: str) -> None:
 # ---------------------------------------------------------------------------- per-image loop
 #: What :func:`render_images` can write of every image and variant (see the module docstring).
 IMAGE_OUTPUTS = ("image", "depth", "normal", "segmentation", "landmarks", "weights")
+#: The file name suffix of each of :data:`IMAGE_OUTPUTS` (after the image's stem).
+IMAGE_SUFFIXES = {
+    "image": ".png",
+    "depth": "_depth.exr",
+    "normal": "_normal.exr",
+    "segmentation": "_seg.png",
+    "landmarks": "_landmarks.json",
+    "weights": "_weights.npz",
+}
 
 
 @dataclasses.dataclass
@@ -490,7 +559,15 @@ class ImageSpec:
 
 
 def render_images(
-    scene, model, specs, folders: dict, *, outputs=IMAGE_OUTPUTS, describe, progress=print
+    scene,
+    model,
+    specs,
+    folders: dict,
+    *,
+    outputs=IMAGE_OUTPUTS,
+    describe,
+    progress=print,
+    kept=None,
 ) -> dict:
     """Render prepared images in every variant and write their outputs.
 
@@ -516,21 +593,33 @@ def render_images(
         ``describe(k, spec, variant, seconds) -> str``: the progress line of the ``k``-th
         image (0-based) in ``variant``, rendered and written in ``seconds``.
     progress : callable
+    kept : dict, optional
+        variant -> stems whose files are already in the variant's folder (reused from an
+        earlier render: :func:`reuse_intact`); those are read back, not rendered. An image
+        kept in every variant is not set up in the scene at all.
 
     Returns
     -------
     dict
         ``images``: per image, ``{"stem", "info", "truth"}`` (``truth`` as written to
         ``_landmarks.json``); ``rgb``: variant -> the (H, W, 3) uint8 renders; ``seconds``:
-        per image and variant.
+        per image and variant rendered.
     """
     images, rgbs, seconds = [], {v: [] for v in folders}, []
-    current = None
+    kept = kept or {}
+    current, loaded = None, False
     for k, spec in enumerate(specs):  # per-image loop
-        if k == 0 or spec.texture_key != current:
+        todo = [v for v in folders if spec.stem not in kept.get(v, ())]
+        if not todo:  # every variant reused
+            truth = read_truth(folders[next(iter(folders))], spec.stem)
+            images.append({"stem": spec.stem, "info": spec.info, "truth": truth})
+            for v, folder in folders.items():
+                rgbs[v].append(read_rgb(folder, spec.stem))
+            continue
+        if not loaded or spec.texture_key != current:
             scene.release_images()
             scene.set_textures(stage_udim(spec.textures, spec.stage_dir))
-            current = spec.texture_key
+            current, loaded = spec.texture_key, True
         scene.set_mesh(spec.world, spec.compression, spec.expansion)
         scene.set_camera(spec.camera_matrix, spec.focal_length)
         scene.set_world(spec.hdri, spec.hdri_rotation, spec.hdri_strength)
@@ -541,6 +630,9 @@ def render_images(
         )
         images.append({"stem": spec.stem, "info": spec.info, "truth": truth})
         for v, folder in folders.items():
+            if v not in todo:
+                rgbs[v].append(read_rgb(folder, spec.stem))
+                continue
             t0 = time.perf_counter()
             scene.set_variant(*VARIANTS[v])
             rgb = _write_render(scene.render(), spec, truth, folder, outputs)
@@ -618,6 +710,7 @@ def render_shard(
     config: dict | None = None,
     model=None,
     shard_name: str | None = None,
+    reuse: dict | None = None,
     progress=print,
 ) -> dict:
     """Render shard ``shard`` of ``n_shards`` for every variant.
@@ -644,6 +737,12 @@ def render_shard(
         The ``render`` config section (:data:`~stages.render.config.DEFAULTS`).
     model : FaceModel, optional
         Already loaded model (skips reading ``model_path``; tests).
+    reuse : dict, optional
+        variant -> ``(folder, {file name: sha256})``: an earlier render of this shard with the
+        same inputs, moved aside when a file of it was found damaged
+        (:func:`stages.records.salvaged`). Its images whose files all have their written sha256
+        are kept (:func:`reuse_intact`), the others rendered again; the folders are removed
+        once the shard is written.
     progress : callable
         Receives the log lines: the scene's device, then one line per image and variant with
         its seconds, the mean so far and the time left (renders left times that mean).
@@ -664,29 +763,19 @@ def render_shard(
     variants = check_variants(variants)
     cfg = resolve_config(config)
     _check_shard_numbers(shard, n_shards, images_per_shard)
-    if model is None:
-        from stages.facemodel import load
-
-        model = load(model_path)
-    if len(model.uvs) == 0 or len(model.uv_faces.indices) == 0:
-        raise InputError("face model has no UVs; textures cannot be mapped", model_path)
-    tiles = model.skin_tiles
-    textures = check_textures(identity_textures, tiles)
+    model = _shard_model(model_path, model)
+    textures = check_textures(identity_textures, model.skin_tiles)
     pool = sorted(textures)
     hdri_paths = available_hdris()
-
-    from stages.tension import TensionParams, VertexGraph
-
-    tparams = TensionParams.from_dict(cfg["tension"])
-    graph = VertexGraph(model.edges, model.n_vertices)
     out_dir = os.fspath(out_dir)
     label = f"{int(shard) + 1}-of-{int(n_shards)}" if shard_name is None else str(shard_name)
     shard_name = str(int(shard)) if shard_name is None else str(shard_name)
     tmp_dirs = _partial_dirs(out_dir, shard_name, variants)
+    log = _shard_log(progress, label)
+    kept = _keep_intact(reuse, tmp_dirs, int(shard), int(images_per_shard), log)
     stage = os.path.join(out_dir, f".textures-{shard_name}-{os.getpid()}")
     scene = None
     try:
-        log = _shard_log(progress, label)
         scene = build_scene(model, cfg, log=log)  # bpy loads here: validation passed
         setup = time.perf_counter() - t_start
         log(
@@ -700,8 +789,6 @@ def render_shard(
             textures,
             pool,
             hdri_paths,
-            tparams,
-            graph,
             variants,
             tmp_dirs,
             stage,
@@ -710,9 +797,12 @@ def render_shard(
             int(seed),
             progress,
             label,
+            kept,
         )
         for v in variants:
             replace_dir(tmp_dirs[v], os.path.join(out_dir, v, shard_name))
+        for old, _ in (reuse or {}).values():
+            shutil.rmtree(old, ignore_errors=True)
     finally:
         if scene is not None:
             scene.close()
@@ -723,6 +813,28 @@ def render_shard(
     result["device"] = scene.device
     result["dirs"] = {v: os.path.join(out_dir, v, shard_name) for v in variants}
     return result
+
+
+def _shard_model(model_path, model):
+    """The face model (``model``, else loaded from ``model_path``); InputError without UVs."""
+    if model is None:
+        from stages.facemodel import load
+
+        model = load(model_path)
+    if len(model.uvs) == 0 or len(model.uv_faces.indices) == 0:
+        raise InputError("face model has no UVs; textures cannot be mapped", model_path)
+    return model
+
+
+def _keep_intact(reuse, tmp_dirs, shard: int, n_images: int, log) -> dict:
+    """:func:`reuse_intact` of the shard's images (``{}`` without ``reuse``), with a log line."""
+    if not reuse:
+        return {}
+    stems = [f"{shard * n_images + k:06d}" for k in range(n_images)]
+    kept = reuse_intact(reuse, tmp_dirs, stems)
+    total = len(stems) * len(tmp_dirs)
+    log(f"{sum(map(len, kept.values()))} of {total} renders kept from the earlier render")
+    return kept
 
 
 def _shard_log(progress, label: str):
@@ -773,8 +885,6 @@ def _render_images(
     textures,
     pool,
     hdri_paths,
-    tparams,
-    graph,
     variants,
     tmp_dirs,
     stage,
@@ -783,13 +893,21 @@ def _render_images(
     seed,
     progress,
     label,
+    kept,
 ):
-    """Render a shard's images into ``tmp_dirs`` and write its tables, sheets and manifests."""
+    """Render a shard's images into ``tmp_dirs`` and write its tables, sheets and manifests.
+
+    ``kept``: variant -> stems already in ``tmp_dirs`` (:func:`reuse_intact`), not rendered.
+    """
+    from stages.tension import TensionParams, VertexGraph
+
+    tparams = TensionParams.from_dict(cfg["tension"])
+    graph = VertexGraph(model.edges, model.n_vertices)
     indices = [shard * n_images + k for k in range(n_images)]
     specs = _shard_specs(
         model, cfg, textures, pool, hdri_paths, tparams, graph, stage, indices, seed
     )
-    eta = RenderClock(n_images * len(variants))
+    eta = RenderClock(n_images * len(variants) - sum(map(len, kept.values())))
 
     def describe(k, spec, variant, seconds):
         p = spec.info
@@ -798,7 +916,9 @@ def _render_images(
             f"{p['identity']}, {p['expression_kind']}) {eta.tick(seconds)}"
         )
 
-    done = render_images(scene, model, specs, tmp_dirs, describe=describe, progress=progress)
+    done = render_images(
+        scene, model, specs, tmp_dirs, describe=describe, progress=progress, kept=kept
+    )
     n, wall = len(done["seconds"]), time.perf_counter() - eta.start
     progress(
         f"render shard {label}: {n} renders in {wall:.1f} s ({wall / max(n, 1):.2f} s each, "

@@ -5,6 +5,7 @@ import re
 import sys
 
 from snakemake.exceptions import WorkflowError
+from snakemake.logging import logger
 from snakemake.utils import validate
 
 sys.path.insert(0, workflow.basedir)
@@ -21,6 +22,7 @@ from stages.config import (  # noqa: E402
     showcase_settings,
     skin_tiles,
 )
+from stages.heal import heal_workflow, job_tmpdir as job_tmp_path  # noqa: E402
 
 # Every config error stops the load here, as one line naming the key: the schema (types,
 # ranges, unknown keys; defaults filled in), then the checks a schema cannot make.
@@ -33,6 +35,15 @@ check_config(config)
 # for a wildcard of the rule.
 if config["clean"]["coarse_user_mask"] is not None:
     config["clean"]["coarse_user_mask"] = coarse_user_masks(config)
+
+# Outputs of earlier runs that changed since their job recorded them (a truncated map, a cut
+# render) are removed here, one line each, so that their rules run again; a dry run only says
+# so. Temporaries that killed runs left are removed too (stages.heal).
+HEALED = []
+if workflow.is_main_process:
+    _lines, HEALED = heal_workflow(workflow.output_settings.dryrun, workflow.snakemake_tmp_dir)
+    for _line in _lines:
+        logger.warning(f"heal: {_line}")
 
 
 #: The report's first category: the headline table, the base-vs-full showcase and the CED of
@@ -322,8 +333,40 @@ def scan_outputs():
     return expand("results/scans/{identity}", identity=IDENTITIES)
 
 
+def current_job(wildcards):
+    """Whether a job of these wildcards belongs to this configuration's DAG (its identity,
+    scan or atlas expression and render shard are configured)."""
+    identity, expression = wildcards.get("identity"), wildcards.get("expression")
+    if identity is not None and identity not in IDENTITY:
+        return False
+    if identity is not None and expression is not None:
+        if expression not in ("neutral", *IDENTITY[identity]["expressions"]):
+            return False
+    elif expression is not None and expression not in ATLAS_EXPRESSIONS:
+        return False
+    item = wildcards.get("scatteritem")
+    return item is None or item in gather.render("{scatteritem}")
+
+
+def healed_outputs():
+    """The outputs removed when the workflow loaded because a file of them was damaged.
+
+    The all rule requests them (Snakemake remakes a missing intermediate file only for a job
+    that needs it, and the jobs that read these are up to date). An output of a job that this
+    configuration no longer has (another identity count, say) stays removed.
+    """
+    return [
+        h.output
+        for h in HEALED
+        if workflow.is_rule(h.rule)
+        and workflow.get_rule(h.rule).is_producer(h.output)
+        and current_job(h.wildcards)
+    ]
+
+
 def all_outputs():
     return [
+        *healed_outputs(),
         "results/model/face_model.npz",
         "results/atlas/stats.csv",
         *atlas_outputs(),
@@ -357,6 +400,19 @@ def mem_request(base_mb, per_megatexel_mb=0):
         return int(SNAKEMAKE_JOB_MB + (base_mb + per_megatexel_mb * MEGATEXELS) * attempt)
 
     return mem_mb
+
+
+def job_tmpdir(rule):
+    """Resource function: the job's own temporary folder (its TMPDIR) under .snakemake/tmp/.
+
+    What a killed job leaves there (Blender's blender_* folder, the renderer's frames) is
+    removed when the next run starts, instead of piling up in the system's temporary folder.
+    """
+
+    def tmpdir(wildcards):
+        return job_tmp_path(rule, dict(wildcards.items()))
+
+    return tmpdir
 
 
 def runtime_request(base_min, per_megatexel_min=0):

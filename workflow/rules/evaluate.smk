@@ -27,6 +27,7 @@ rule render_analog:
     resources:
         mem_mb=4000,
         runtime=30,
+        tmpdir=job_tmpdir("render_analog"),
     params:
         identities=EXPRESSION_IDENTITIES,
         views=EVAL["analog_views"],

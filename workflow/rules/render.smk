@@ -20,6 +20,7 @@ rule render_shard:
     resources:
         mem_mb=mem_request(2000, 100),
         runtime=runtime_request(RENDER_MINUTES),
+        tmpdir=job_tmpdir("render_shard"),
     params:
         variants=VARIANTS,
         images_per_shard=config["render_shards"]["images_per_shard"],
@@ -52,6 +53,7 @@ rule render_showcase:
     resources:
         mem_mb=mem_request(2000, 100),
         runtime=runtime_request(15),
+        tmpdir=job_tmpdir("render_showcase"),
     params:
         identity=SHOWCASE_IDENTITY,
         expressions=SHOWCASE_POSED,

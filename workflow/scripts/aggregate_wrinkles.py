@@ -9,7 +9,7 @@ from stages.logs import stage_run  # noqa: E402
 from stages.wrinkles import run_aggregate, tension_map_paths, wrinkle_map_paths  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     identity = sm.wildcards.identity
     expressions = list(sm.params.expressions)
     tiles = sorted(sm.params.clean_albedo)

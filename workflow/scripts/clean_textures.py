@@ -9,7 +9,7 @@ from stages.clean import run_clean_textures  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     run_clean_textures(
         list(sm.input.albedo),
         list(sm.input.displacement),

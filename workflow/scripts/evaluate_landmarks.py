@@ -8,7 +8,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     from stages.evaluate.evaluate import evaluate_model, write_results
 
     checkpoint = sm.input.checkpoint if len(sm.input.checkpoint) else None

@@ -8,7 +8,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     from stages.evaluate.normals import evaluate_normals
     from stages.report.normals import write_normal_results
 

@@ -10,7 +10,7 @@ from stages.logs import stage_run  # noqa: E402
 from stages.wrinkles import wrinkle_map_paths  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     tiles = list(sm.params.tiles)
 
     def per_tile(files):

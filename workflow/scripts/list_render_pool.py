@@ -9,7 +9,7 @@ from stages.logs import stage_run  # noqa: E402
 from stages.pool import write_pool  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     write_pool(
         sm.output[0],
         list(sm.params.identities),

@@ -11,7 +11,7 @@ from stages.register import run_register  # noqa: E402
 sm = snakemake  # noqa: F821
 neutral = sm.input.neutral  # one path for expression scans, an empty list for the neutral
 neutral = neutral if isinstance(neutral, str) else (neutral[0] if neutral else None)
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     run_register(
         sm.input.model,
         sm.params.scan_dir,

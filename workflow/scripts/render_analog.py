@@ -9,7 +9,7 @@ import stages.render.blender  # noqa: E402, F401, I001 - bpy first, before pymes
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     from stages.evaluate.analog import render_analog
 
     config = dict(sm.params.render)

@@ -7,11 +7,18 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 
 import stages.render.blender  # noqa: E402, F401, I001 - bpy first, before pymeshlab can load
 from stages.logs import stage_run  # noqa: E402
-from stages.pool import read_pool  # noqa: E402
+from stages.pool import pool_paths, read_pool  # noqa: E402
+from stages.records import fingerprint, salvaged  # noqa: E402
 from stages.render.shard import render_shard  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+wildcards = dict(sm.wildcards.items())
+# the shard's inputs (with the pooled textures) and parameters: an earlier render of the shard
+# with the same fingerprint, moved aside because a file of it was damaged, is reused
+inputs = fingerprint(
+    [*sm.input, *pool_paths(sm.input.textures)], {"params": dict(sm.params.items()), **wildcards}
+)
+with stage_run(sm.log[0], job=sm, salvage=True, fingerprint=inputs) as progress:
     item = sm.wildcards.scatteritem  # "3-of-8"
     index, count = (int(x) for x in item.split("-of-"))
     textures = read_pool(sm.input.textures)
@@ -19,6 +26,7 @@ with stage_run(sm.log[0]) as progress:
     if not config.get("tension"):  # render.tension left empty: the tension section
         config["tension"] = dict(sm.params.tension)
     config["threads"] = config.get("threads") or sm.threads
+    earlier = salvaged(sm.rule, wildcards, sm.output, inputs)
     render_shard(
         sm.input.model,
         textures,
@@ -30,5 +38,6 @@ with stage_run(sm.log[0]) as progress:
         seed=sm.params.seed,
         config=config,
         shard_name=item,
+        reuse={os.path.basename(os.path.dirname(o)): r for o, r in earlier.items()},
         progress=progress,
     )

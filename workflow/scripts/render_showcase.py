@@ -10,7 +10,7 @@ from stages.logs import stage_run  # noqa: E402
 from stages.render.showcase import render_showcase  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     result = render_showcase(
         sm.input.model,
         sm.input.textures,

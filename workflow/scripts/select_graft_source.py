@@ -9,7 +9,7 @@ from stages.graft import run_select_source  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     tiles = list(sm.params.tiles)
     run_select_source(
         sm.wildcards.identity,

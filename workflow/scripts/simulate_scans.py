@@ -10,7 +10,7 @@ from stages.logs import stage_run  # noqa: E402
 from stages.simulate import simulate_identity  # noqa: E402
 
 sm = snakemake  # noqa: F821
-with stage_run(sm.log[0]) as progress:
+with stage_run(sm.log[0], job=sm) as progress:
     out = sm.output[0]
     simulate_identity(
         load(sm.input.model),
