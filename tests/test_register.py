@@ -609,7 +609,6 @@ BAD_KINDS = [
     "no_uvs",
     "no_faces",
     "nan_vertex",
-    "non_manifold",
     "landmarks_count",
     "landmarks_empty",
     "landmarks_malformed",
@@ -627,6 +626,43 @@ def test_bad_input_names_file(demo_model, good_scan, tmp_path, kind):
     with pytest.raises(InputError) as err:
         register_scan(demo_model, d, texture_size=0, **QUIET)
     assert err.value.path is not None and os.path.samefile(err.value.path, path), str(err.value)
+
+
+def test_non_manifold_scan_is_repaired(good_scan, tmp_path):
+    """Two copies of a face on an edge: pymeshlab's clean-up removes one copy and the faces the
+    edge still has too many of (one progress line says so); the scan then loads."""
+    from stages.mesh.topology import edge_face_counts
+    from stages.register.scan import load_scan
+
+    d = tmp_path / "scan"
+    shutil.copytree(good_scan, d)
+    before = load_scan(d, progress=lambda *_: None)
+    assert not any(before.cleanup.values())
+    _break("non_manifold", str(d))
+    lines = []
+    scan = load_scan(d, progress=lines.append)
+    assert scan.cleanup["duplicate_faces"] == 1 and scan.cleanup["duplicate_vertices"] == 0
+    assert len(lines) == 1 and "duplicate face" in lines[0], lines
+    assert edge_face_counts(scan.tris, len(scan.vertices))[1].max() <= 2
+    removed = scan.cleanup["duplicate_faces"] + scan.cleanup["non_manifold_faces"]
+    assert len(scan.tris) == len(before.tris) + 2 - removed
+
+
+def test_non_manifold_scan_left_by_the_repair_names_the_file(good_scan, tmp_path, monkeypatch):
+    """What the repair does not fix is still refused (the repair stubbed out to leave it)."""
+    from stages.mesh.meshlab import CLEANUP_KEYS, Cleaned
+    from stages.register import scan as scan_module
+
+    def no_repair(v, tris, uv_tris, path, force=False):
+        return Cleaned(v, tris, uv_tris, dict.fromkeys(CLEANUP_KEYS, 0))
+
+    d = tmp_path / "scan"
+    shutil.copytree(good_scan, d)
+    path = _break("non_manifold", str(d))
+    monkeypatch.setattr(scan_module, "clean_triangles", no_repair)
+    with pytest.raises(InputError, match="scan mesh is non-manifold") as err:
+        scan_module.load_scan(d, progress=lambda *_: None)
+    assert os.path.samefile(err.value.path, path)
 
 
 def test_unknown_parameter(demo_model, good_scan):

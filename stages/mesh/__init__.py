@@ -1,7 +1,9 @@
 """Polygon meshes: the :class:`Mesh` container, OBJ / PLY input and output, and topology.
 
 Faces keep their size (triangles, quads and n-gons side by side) in the CSR
-:class:`Polygons` form; everything is vectorised with numpy.
+:class:`Polygons` form; everything is vectorised with numpy. Scan meshes of more formats
+(glTF, GLB, OFF, STL) and MeshLab's clean-up go through pymeshlab in a child process:
+:mod:`stages.mesh.meshlab` (not imported here).
 """
 
 from __future__ import annotations

@@ -9,6 +9,10 @@ geometry) are ignored.
 Parsing is vectorised: lines are classified by their first bytes with numpy, every kind of
 statement is joined into one buffer and converted by numpy in a single call. Only when that
 fast conversion fails does a line-by-line pass run, to name the offending line.
+
+Scan meshes in OBJ are read here rather than by pymeshlab, whose OBJ reader crashes on a face
+index past the last vertex and drops NaN vertices and non-numeric values silently
+(:mod:`stages.mesh.meshlab`).
 """
 
 from __future__ import annotations

@@ -3,18 +3,24 @@
 Read: vertex ``x y z`` (any numeric type), optional ``nx ny nz`` normals, ``red green blue``
 colours (integers scaled to [0, 1]), per-vertex texture coordinates (``u v``, ``s t``,
 ``texture_u texture_v`` or ``texture_s texture_t``), face ``vertex_indices`` / ``vertex_index``
-lists of any size, and an optional per-face ``texcoord`` list (MeshLab style: 2 floats per
-corner). Other elements and properties are skipped.
+lists of any size, an optional per-face ``texcoord`` list (MeshLab style: 2 floats per
+corner) and MeshLab's ``comment TextureFile <name>``. Other elements and properties are
+skipped.
 
 Binary records are decoded with numpy: scalar-only elements with a structured dtype, elements
 with lists by gathering bytes at the record starts. When all records are as long as the first
 one (all triangles, all quads) the starts follow directly; otherwise (mixed triangles and quads)
 one sequential scan over the list lengths finds them, and the values are gathered vectorised.
+
+Scan meshes in PLY are read here rather than by pymeshlab, which drops NaN vertices silently,
+skips ``texcoord`` lists of doubles and keeps texture coordinates in single precision
+(:mod:`stages.mesh.meshlab`).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import struct
 from dataclasses import dataclass, field
 
@@ -358,7 +364,8 @@ def read_ply(path) -> Mesh:
         ``vertices`` (V, 3); ``faces``; ``normals`` (V, 3) with ``normal_faces = faces`` when the
         vertices have ``nx ny nz``; ``vertex_colors`` (V, 3) in [0, 1]; ``uvs`` (V, 2) with
         ``uv_faces = faces`` for per-vertex texture coordinates, or, for a face ``texcoord``
-        list, the distinct corner UVs (in order of first use) with their own ``uv_faces``.
+        list, the distinct corner UVs (in order of first use) with their own ``uv_faces``;
+        ``texture`` from a ``comment TextureFile <name>`` header line (MeshLab's).
 
     Raises
     ------
@@ -393,7 +400,18 @@ def read_ply(path) -> Mesh:
                 break
             result, pos = _binary_element(path, data, buf, pos, element, order)
             values.setdefault(element.name, result)
-    return _build_mesh(path, elements, values, where)
+    mesh = _build_mesh(path, elements, values, where)
+    mesh.texture = _texture_file(data[:body])
+    return mesh
+
+
+_TEXTURE_FILE = re.compile(rb"(?m)^comment[ \t]+TextureFile[ \t]+([^\r\n]*?)[ \t]*\r?$")
+
+
+def _texture_file(header: bytes) -> str | None:
+    """The first ``comment TextureFile <name>`` of the header (MeshLab's texture name)."""
+    m = _TEXTURE_FILE.search(header)
+    return m.group(1).decode("utf-8", errors="replace") if m and m.group(1) else None
 
 
 def _build_mesh(path, elements, values, where) -> Mesh:
@@ -654,8 +672,9 @@ def write_ply(path, mesh: Mesh, binary: bool = True) -> None:
     ``vertex_indices`` lists. UVs with their own index (``uv_faces`` differs from ``faces``)
     become a MeshLab-style per-face ``texcoord`` list: float when every face is a triangle
     (what MeshLab reads), double otherwise (MeshLab refuses wedge UVs on polygons, and skips a
-    double list instead of refusing the file). Normals with their own index, groups and
-    materials cannot be stored in PLY and are dropped.
+    double list instead of refusing the file). ``texture`` becomes a ``comment TextureFile``
+    line. Normals with their own index, groups and materials cannot be stored in PLY and are
+    dropped.
 
     Parameters
     ----------
@@ -671,6 +690,8 @@ def write_ply(path, mesh: Mesh, binary: bool = True) -> None:
     vcols, fcols = _columns(mesh)
     head = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0"]
     head.append("comment written by stages.mesh")
+    if mesh.texture:
+        head.append(f"comment TextureFile {mesh.texture}")
     head.append(f"element vertex {mesh.n_vertices}")
     head += [f"property {_TYPE_NAMES[code]} {name}" for name, code, _ in vcols]
     head.append(f"element face {mesh.n_faces}")

@@ -247,6 +247,10 @@ class Mesh:
         Material library named by an OBJ file.
     vertex_colors : (V, 3) float64 or None
         RGB in [0, 1].
+    texture : str or None
+        The texture image the file's material names, relative to the mesh file's folder: a
+        PLY ``comment TextureFile`` (:func:`~stages.mesh.read_ply`), an OBJ material's
+        ``map_Kd`` or a glTF base colour image (:func:`stages.mesh.meshlab.read_scan_mesh`).
     """
 
     vertices: np.ndarray
@@ -261,6 +265,7 @@ class Mesh:
     materials: list[str] = dataclasses.field(default_factory=list)
     mtllib: str | None = None
     vertex_colors: np.ndarray | None = None
+    texture: str | None = None
 
     def __post_init__(self):
         self.vertices = _float_rows(self.vertices, 3, "vertices")

@@ -81,7 +81,7 @@ def check_library(root, model=None, progress=print) -> list[InputError]:
         for scan_name in ["neutral", *row["expressions"]]:
             folder = os.path.join(root, row["identity"], scan_name)
             try:
-                scan = load_scan(folder)
+                scan = load_scan(folder, progress=progress)
             except InputError as exc:
                 problems.append(exc)
                 continue

@@ -143,7 +143,7 @@ def _read_inputs(
 ) -> ScanInput:
     """Load and check the scan, log its summary, then read and check the identity prior."""
     t0 = time.perf_counter()
-    scan = load_scan(scan_dir)
+    scan = load_scan(scan_dir, progress=progress)
     seconds = time.perf_counter() - t0
     progress(
         f"scan {scan.paths['mesh']}: {len(scan.vertices)} vertices, {len(scan.tris)} triangles, "

@@ -1,13 +1,17 @@
 """Reading and validating one raw scan folder: mesh, textures and optional landmarks.
 
-Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``), ``albedo.<ext>`` (RGB: EXR or float TIFF
-as linear values; 8- or 16-bit PNG, JPEG or TIFF as sRGB, decoded to linear on reading),
+Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``, ``scan.glb``, ``scan.gltf``; ``scan.off`` and
+``scan.stl`` are read but carry no UVs; :mod:`stages.mesh.meshlab`), ``albedo.<ext>`` (RGB: EXR
+or float TIFF as linear values; 8- or 16-bit PNG, JPEG or TIFF as sRGB, decoded to linear on
+reading; without one, the texture image the mesh's material names),
 ``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
 ``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame,
 an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
 repair, any nonzero first channel; usually only beside the neutral scan), and an optional
 ``scan.json`` (:mod:`stages.register.metadata`: units, axes, colour spaces, the displacement's
 unit, scale and midlevel).
+Before the checks, pymeshlab's clean-up filters repair the mesh's triangles (duplicate and
+unreferenced vertices, duplicate and zero-area faces, non-manifold edges; :attr:`Scan.cleanup`).
 Every problem is one :class:`stages.errors.InputError` naming the file.
 """
 
@@ -21,14 +25,23 @@ import numpy as np
 
 from stages.errors import InputError
 from stages.imageio import is_display_encoded, read_image
-from stages.mesh import read_mesh
+from stages.mesh.meshlab import (
+    NO_UV_EXTENSIONS,
+    SCAN_MESH_EXTENSIONS,
+    clean_triangles,
+    describe_cleanup,
+    read_scan_mesh,
+)
 from stages.mesh.topology import edge_face_counts
 
 from .metadata import ScanMetadata, read_metadata
 
 __all__ = ["Scan", "check_atlas_uvs", "find_file", "load_scan", "read_landmarks"]
 
-MESH_NAMES = ("scan.obj", "scan.ply", "scan.OBJ", "scan.PLY")
+#: Scan mesh names, in the order they are looked for (lower-case extensions first).
+MESH_NAMES = tuple(f"scan{e}" for e in SCAN_MESH_EXTENSIONS) + tuple(
+    f"scan{e.upper()}" for e in SCAN_MESH_EXTENSIONS
+)
 TEXTURE_EXTENSIONS = (".exr", ".tif", ".tiff", ".png", ".jpg", ".jpeg")
 
 
@@ -59,6 +72,10 @@ class Scan:
         ``scan.json`` (or its defaults). The vertices and landmarks are already turned into the
         model's axes, the albedo is linear and the displacement decoded (midlevel, scale); its
         unit is converted when baking.
+    cleanup : dict of str -> int
+        What pymeshlab's clean-up removed (:func:`stages.mesh.meshlab.clean_triangles`):
+        ``duplicate_vertices``, ``duplicate_faces``, ``zero_area_faces``,
+        ``non_manifold_faces``, ``unreferenced_vertices``; all 0 for a clean mesh.
     """
 
     vertices: np.ndarray
@@ -71,6 +88,7 @@ class Scan:
     edit: np.ndarray | None = None
     paths: dict = field(default_factory=dict)
     meta: ScanMetadata | None = None
+    cleanup: dict = field(default_factory=dict)
 
 
 #: How far (in UV units) a scan UV may lie outside [0, 1] (rounding of an atlas edge).
@@ -149,14 +167,96 @@ def _read_texture(path: str, what: str, allowed: tuple[int, ...]) -> np.ndarray:
     return img
 
 
-def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
+def _find_mesh(scan_dir: str) -> str:
+    """The scan folder's mesh file: the first of :data:`MESH_NAMES` that exists."""
+    for name in MESH_NAMES:
+        if os.path.exists(os.path.join(scan_dir, name)):
+            return os.path.join(scan_dir, name)
+    others = ", ".join("scan" + e for e in SCAN_MESH_EXTENSIONS[2:])
+    raise InputError(f"no scan.obj or scan.ply (nor {others}) in the scan folder", scan_dir)
+
+
+def _check_manifold(tris: np.ndarray, n_vertices: int, mesh_path: str, repaired: bool) -> None:
+    e, counts = edge_face_counts(tris, n_vertices)
+    over = counts > 2
+    if over.any():
+        a, b = e[np.argmax(over)]
+        raise InputError(
+            f"scan mesh is non-manifold: {int(over.sum())} edges are shared by more than "
+            f"two faces (first: vertices {a}-{b}, {int(counts[over].max())} faces at most)"
+            + (" after pymeshlab's repair" if repaired else ""),
+            mesh_path,
+        )
+
+
+def _read_geometry(mesh_path: str, check_manifold: bool, progress):
+    """The scan mesh's vertices, triangles, UVs, UV triangles, texture name and clean-up report.
+
+    Polygons are fan-triangulated, MeshLab's clean-up runs (:func:`clean_triangles`), and the
+    triangles that are still degenerate (a corner repeated, or nearly no area) are dropped.
+    """
+    mesh = read_scan_mesh(mesh_path)
+    v = mesh.vertices
+    if not np.isfinite(v).all():
+        bad = int(np.argmin(np.isfinite(v).all(axis=1)))
+        raise InputError(f"scan vertex {bad} has NaN or infinite coordinates", mesh_path)
+    if len(mesh.faces) == 0:
+        raise InputError("scan mesh has no faces", mesh_path)
+    if mesh.uvs is None or mesh.uv_faces is None:
+        hint = ""
+        if os.path.splitext(mesh_path)[1].lower() in NO_UV_EXTENSIONS:
+            hint = " (an STL or OFF file gives none: use OBJ, PLY, glTF or GLB)"
+        raise InputError(f"scan mesh has no texture coordinates (UVs){hint}", mesh_path)
+    tris = mesh.faces.triangulate()
+    uv_tris = mesh.uv_faces.triangulate()
+    if len(tris) == 0:
+        raise InputError("scan mesh has no polygons with 3 or more corners", mesh_path)
+    if not np.isfinite(mesh.uvs).all():
+        raise InputError("scan UVs hold NaN or infinite values", mesh_path)
+    v, tris, uv_tris, cleanup = clean_triangles(v, tris, uv_tris, mesh_path)
+    if any(cleanup.values()):
+        progress(f"scan {mesh_path}: pymeshlab clean-up {describe_cleanup(cleanup)}")
+    p = v[tris]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    distinct = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 2] != tris[:, 0])
+    keep = distinct & (area2 > 1e-14 * max(float(np.ptp(v, axis=0).max()), 1e-30) ** 2)
+    tris, uv_tris = tris[keep], uv_tris[keep]
+    if len(tris) == 0:
+        raise InputError("scan mesh has only degenerate triangles", mesh_path)
+    check_atlas_uvs(mesh.uvs[uv_tris.reshape(-1)], mesh_path)
+    if check_manifold:
+        _check_manifold(tris, len(v), mesh_path, cleanup["non_manifold_faces"] > 0)
+    return v, tris, mesh.uvs, uv_tris, mesh.texture, cleanup
+
+
+def _albedo_path(scan_dir: str, mesh_path: str, texture: str | None) -> str:
+    """``albedo.<ext>`` of the folder, else the texture the mesh's material names."""
+    if any(os.path.exists(os.path.join(scan_dir, "albedo" + e)) for e in TEXTURE_EXTENSIONS):
+        return find_file(scan_dir, "albedo")
+    if texture:
+        path = os.path.join(os.path.dirname(mesh_path), texture)
+        if os.path.isfile(path):
+            return path
+        wanted = ", ".join("albedo" + e for e in TEXTURE_EXTENSIONS)
+        raise InputError(
+            f"no albedo file ({wanted}) in the scan folder, and the texture {texture!r} that "
+            f"the material of {os.path.basename(mesh_path)} names does not exist",
+            scan_dir,
+        )
+    return find_file(scan_dir, "albedo")
+
+
+def load_scan(scan_dir, check_manifold: bool = True, progress=print) -> Scan:
     """Read and validate a scan folder.
 
     Parameters
     ----------
     scan_dir : path
     check_manifold : bool
-        Refuse meshes with edges shared by more than two triangles.
+        Refuse meshes with edges shared by more than two triangles that pymeshlab's repair
+        left (it removes triangles until every edge has at most two).
+    progress : callable
+        Receives one line when the clean-up changed the mesh.
 
     Returns
     -------
@@ -172,48 +272,10 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     scan_dir = os.fspath(scan_dir)
     if not os.path.isdir(scan_dir):
         raise InputError("scan folder does not exist", scan_dir)
-    mesh_path = None
-    for name in MESH_NAMES:
-        if os.path.exists(os.path.join(scan_dir, name)):
-            mesh_path = os.path.join(scan_dir, name)
-            break
-    if mesh_path is None:
-        raise InputError("no scan.obj or scan.ply in the scan folder", scan_dir)
+    mesh_path = _find_mesh(scan_dir)
     meta = read_metadata(scan_dir)
-    mesh = read_mesh(mesh_path)
-    v = mesh.vertices
-    if not np.isfinite(v).all():
-        bad = int(np.argmin(np.isfinite(v).all(axis=1)))
-        raise InputError(f"scan vertex {bad} has NaN or infinite coordinates", mesh_path)
-    if len(mesh.faces) == 0:
-        raise InputError("scan mesh has no faces", mesh_path)
-    if mesh.uvs is None or mesh.uv_faces is None:
-        raise InputError("scan mesh has no texture coordinates (UVs)", mesh_path)
-    tris = mesh.faces.triangulate()
-    uv_tris = mesh.uv_faces.triangulate()
-    if len(tris) == 0:
-        raise InputError("scan mesh has no polygons with 3 or more corners", mesh_path)
-    if not np.isfinite(mesh.uvs).all():
-        raise InputError("scan UVs hold NaN or infinite values", mesh_path)
-    p = v[tris]
-    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    distinct = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 2] != tris[:, 0])
-    keep = distinct & (area2 > 1e-14 * max(float(np.ptp(v, axis=0).max()), 1e-30) ** 2)
-    tris, uv_tris = tris[keep], uv_tris[keep]
-    if len(tris) == 0:
-        raise InputError("scan mesh has only degenerate triangles", mesh_path)
-    check_atlas_uvs(mesh.uvs[uv_tris.reshape(-1)], mesh_path)
-    if check_manifold:
-        e, counts = edge_face_counts(tris, len(v))
-        over = counts > 2
-        if over.any():
-            a, b = e[np.argmax(over)]
-            raise InputError(
-                f"scan mesh is non-manifold: {int(over.sum())} edges are shared by more than "
-                f"two faces (first: vertices {a}-{b}, {int(counts[over].max())} faces at most)",
-                mesh_path,
-            )
-    albedo_path = find_file(scan_dir, "albedo")
+    v, tris, uvs, uv_tris, texture, cleanup = _read_geometry(mesh_path, check_manifold, progress)
+    albedo_path = _albedo_path(scan_dir, mesh_path, texture)
     disp_path = find_file(scan_dir, "displacement")
     albedo = _read_texture(albedo_path, "albedo", (3, 4))[..., :3]
     # photographs' 8-bit colour is sRGB-encoded (scan.json may say otherwise)
@@ -239,7 +301,7 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
     return Scan(
         vertices=np.asarray(v, dtype=np.float64),
         tris=tris,
-        uvs=np.asarray(mesh.uvs, dtype=np.float64),
+        uvs=np.asarray(uvs, dtype=np.float64),
         uv_tris=uv_tris,
         albedo=np.ascontiguousarray(albedo),
         displacement=np.ascontiguousarray(disp),
@@ -247,4 +309,5 @@ def load_scan(scan_dir, check_manifold: bool = True) -> Scan:
         edit=edit,
         paths=paths,
         meta=meta,
+        cleanup=cleanup,
     )
