@@ -225,7 +225,8 @@ def solve_bounded(N: np.ndarray, g: np.ndarray, lower=None, upper=None) -> np.nd
     lam = np.maximum(lam, 1e-12 * max(float(lam.max()), 1e-300))
     W = np.sqrt(lam)[:, None] * Q.T
     rhs = (Q.T @ g) / np.sqrt(lam)
-    return lsq_linear(W, rhs, bounds=(lo, hi), method="bvls").x
+    # bvls may land a rounding error outside a bound
+    return np.clip(lsq_linear(W, rhs, bounds=(lo, hi), method="bvls").x, lo, hi)
 
 
 def solve_step(
