@@ -135,3 +135,24 @@ def import_closure(script: str, root: str) -> list[str]:
         seen[module] = path
         todo.extend(sorted(_imports(root, module, path) - set(seen)))
     return sorted(set(seen.values()))
+
+
+def write_code_stamp(paths, out, log=None) -> None:
+    """Write the sha256 over the files ``paths`` (each name and content, in order) to ``out``.
+
+    The stamp of a workflow script's import closure: one file that changes when any of the
+    code a rule runs changes (see ``stage_code`` in ``workflow/rules/common.smk``). ``log``
+    receives one line naming the files hashed.
+    """
+    import hashlib
+
+    from stages.io import write_text
+
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(os.fspath(path).encode() + b"\0")
+        with open(path, "rb") as fh:
+            digest.update(hashlib.sha256(fh.read()).digest())
+    write_text(out, digest.hexdigest() + "\n")
+    if log is not None:
+        write_text(log, f"{out}: sha256 of {len(paths)} files: {', '.join(map(str, paths))}\n")

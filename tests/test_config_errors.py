@@ -190,6 +190,8 @@ def test_empty_expressions_without_expression_identities_is_a_neutral_only_libra
     assert proc.returncode == 0, out[-3000:]
     assert "results/registered/id000/neutral.npz" in out
     assert "clean_textures" not in out
+    # one message says what is missing and why all stops there
+    assert out.count("has expression scans: there are no wrinkle maps to make or graft") == 1
 
 
 # ---------------------------------------------------------------------------- config files

@@ -252,11 +252,13 @@ def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
     build_all(work)
     assert "Nothing to be done" in run_snakemake(work, "all", "-n", *CONFIG).stdout
     jobs, outputs = plan(work, "all", overlay="scans:\n  identities: 3\n")
-    # the new identity id002 (no expression scans: grafted), and the renders whose texture
-    # pool is the identity list; no job of id000 or id001, no model, atlas or masks
+    # the new identity id002 (no expression scans: grafted), the renders whose texture pool
+    # is the identity list and the registration QA table of every scan; no job of id000 or
+    # id001, no model, atlas or masks
     assert jobs == {
         "simulate_scans": 1,
         "register_scan": 1,
+        "registration_qa": 1,
         "repair_neutral": 1,
         "select_graft_source": 1,
         "graft_wrinkles": 1,
@@ -264,7 +266,7 @@ def test_adding_an_identity_runs_only_its_jobs_and_the_renders(work):
         "render_shard": 2,
         "all": 1,
     }
-    per_identity = [o for o in outputs if "results/renders/" not in o]
+    per_identity = [o for o in outputs if "results/renders/" not in o and "registration." not in o]
     assert per_identity and all("id002" in o for o in per_identity)
 
 

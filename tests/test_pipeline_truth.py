@@ -245,7 +245,12 @@ def test_copied_work_directory_plans_nothing(pipeline, tmp_path):
 
 @pytest.mark.parametrize("module", ["stages/tension.py", "stages/uvraster.py"])
 def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, module):
-    """Exactly the rules whose import closure holds the module are planned for it."""
+    """Exactly the rules whose import closure holds the module are planned for it.
+
+    A rule's code input is the stamp of its script's closure (``results/code/<script>.sha256``,
+    rule ``code_stamp``): the edit plans the stamps of exactly the scripts whose closure holds
+    the module, and those plan their rules' jobs.
+    """
     import re
 
     from stages.closure import import_closure
@@ -255,14 +260,18 @@ def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, mo
     with open(copy / module, "a") as fh:
         fh.write("\n# edited\n")
     text = _dry_run(copy)
-    # the first jobs a dry run plans are planned for the edited module
-    direct, rule = set(), None
+    stamps, rules, rule = set(), set(), None
     for line in text.splitlines():
         m = re.match(r"\s*(?:local)?(?:rule|checkpoint) (\w+):", line)
         if m:
             rule = m.group(1)
-        elif rule and "reason: Updated input files:" in line and module in line:
-            direct.add(rule)
+            continue
+        if rule == "code_stamp":
+            out = re.search(r"output: results/code/(\w+)\.sha256", line)
+            if out:
+                stamps.add(out.group(1))
+        elif rule and re.search(r"reason: .*results/code/\w+\.sha256", line):
+            rules.add(rule)
     declared = _rules_with_input(copy, module)
     forced = run_snakemake(copy, *TARGETS, "-n", "--forceall", "--configfile", "config/tiny.yaml")
     in_dag = set(
@@ -275,10 +284,11 @@ def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, mo
         if (scripts / f"{rule}.py").exists()
         and str((copy / module).resolve()) in import_closure(scripts / f"{rule}.py", copy)
     }
-    print(module, "declared", sorted(declared), "planned first", sorted(direct))
-    assert expected and declared == expected
-    assert direct and direct <= expected
-    assert "build_face_model" not in declared  # the face model does not use it
+    print(module, "stamps", sorted(stamps), "rules", sorted(rules))
+    assert expected and declared == {"code_stamp"}  # the module is an input of stamps only
+    assert stamps == expected  # the stamps of exactly the scripts that import it
+    assert expected <= rules  # and their rules' jobs are planned for it
+    assert "build_face_model" not in stamps  # the face model does not use it
 
 
 def test_dry_run_does_not_import_bpy(pipeline):

@@ -158,12 +158,13 @@ def _read_inputs(
 
 
 def _check_rigid(checks: Gate, model, scan, problem, pose, base_landmarks) -> None:
-    """The checks after the rigid alignment: ``scan.json``'s declared unit against the pose's
-    scale, then the quality gate's pose and rigid landmark checks."""
-    if scan.meta is not None:
-        scan.meta.check_scale(model.meta.get("units"), abs(pose.scale))
+    """The checks after the rigid alignment: the quality gate's pose and rigid landmark checks
+    (landmarks in a wrong order also give a wrong scale: the gate names that cause first), then
+    ``scan.json``'s declared unit against the pose's scale."""
     bound = checks.thresholds["max_rigid_landmark_residual_percent"]
     checks.check("rigid", pose_metrics(pose, base_landmarks, scan.landmarks, problem.diag, bound))
+    if scan.meta is not None:
+        scan.meta.check_scale(model.meta.get("units"), abs(pose.scale))
 
 
 def register_scan(

@@ -11,7 +11,7 @@ from snakemake.utils import validate
 sys.path.insert(0, workflow.basedir)
 
 from stages import layout  # noqa: E402
-from stages.closure import import_closure  # noqa: E402
+from stages.closure import import_closure, write_code_stamp  # noqa: E402
 from stages.config import (  # noqa: E402
     check_config,
     coarse_user_masks,
@@ -69,13 +69,20 @@ def workdir_path(path):
     return path if rel.startswith(os.pardir) else rel
 
 
-def stage_code(script):
-    """The stage source files a rule's script can import: its import closure.
-
-    Editing one of them reruns exactly the jobs of the rules whose closure holds it.
-    """
+def code_closure(script):
+    """The files a workflow script runs: itself and its import closure of stage modules."""
     path = os.path.join(workflow.basedir, "workflow", "scripts", f"{script}.py")
-    return [workdir_path(p) for p in import_closure(path, workflow.basedir)]
+    return [workdir_path(p) for p in [path, *import_closure(path, workflow.basedir)]]
+
+
+def stage_code(script):
+    """A rule's code input: the stamp of its script's import closure (rule ``code_stamp``).
+
+    Editing a file of the closure reruns the stamp and so exactly the jobs of the rules whose
+    closure holds it; each job has this one code input instead of its 20-30 source files, which
+    keeps the DAG small (the dry run at the paper's scale builds several thousand jobs).
+    """
+    return f"results/code/{script}.sha256"
 
 
 def model_inputs():
@@ -119,6 +126,13 @@ TILES = skin_tiles(config)
 SCAN_ROOT = "results/scans" if SIMULATED else config["scans"]["source"]
 TEXTURE_SIZE = config["scans"]["texture_size"]
 EXPRESSION_IDENTITIES = [row["identity"] for row in IDENTITY_TABLE if row["expressions"]]
+if not EXPRESSION_IDENTITIES and workflow.is_main_process:
+    logger.warning(
+        f"no identity of the scan library ({SCAN_ROOT}) has expression scans: there are no "
+        "wrinkle maps to make or graft, so all stops after the registrations and the clean "
+        "neutrals (no renders, no evaluation); add expression scan folders (smile/, blink/, "
+        "...) beside neutral/ to at least one identity"
+    )
 
 
 def scan_files(identity, scan):
@@ -372,6 +386,7 @@ def all_outputs():
         *atlas_outputs(),
         *scan_outputs(),
         *registration_outputs(),
+        "results/evaluation/registration.csv",
         *cleaned_outputs(),
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
         *render_outputs(),
@@ -422,3 +437,4 @@ def runtime_request(base_min, per_megatexel_min=0):
         return int(math.ceil((base_min + per_megatexel_min * MEGATEXELS) * attempt))
 
     return runtime
+

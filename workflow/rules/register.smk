@@ -33,3 +33,30 @@ rule register_scan:
         on_fail=config["registration"]["on_fail"],
     script:
         "../scripts/register_scan.py"
+
+
+rule registration_qa:
+    """One row per registered scan: landmark residuals, coverage, residuals, far vertices and the quality gate's verdict (results/evaluation/registration.csv, the report's Registration page)."""
+    input:
+        reports=[p.replace(".npz", ".json") for p in registration_outputs()],
+        code=stage_code("registration_qa"),
+    output:
+        csv="results/evaluation/registration.csv",
+        html=report(
+            "results/report/registration.html",
+            caption="../report/registration.rst",
+            category="Registration",
+            labels={"table": "registration QA"},
+        ),
+    log:
+        "logs/registration_qa/registration_qa.log",
+    benchmark:
+        "benchmarks/registration_qa/registration_qa.tsv"
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=mem_request(300),
+        runtime=runtime_request(5),
+    script:
+        "../scripts/registration_qa.py"
