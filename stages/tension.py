@@ -104,8 +104,9 @@ def _check_rest(rest, edges):
 class TensionOperator:
     """Precomputed sparse operators for the tension of many frames against one rest mesh.
 
-    Calls run the compiled kernel of :mod:`stages.tension_jit` where numba is installed: one
-    fused loop over the edges per frame, frames in parallel. :meth:`vertex_major` is the
+    Calls on large batches run the compiled kernel of :mod:`stages.tension_jit` where numba is
+    installed (:func:`~stages.tension_jit.use_for`): one fused loop over the edges per frame,
+    frames in parallel. :meth:`vertex_major` is the
     pure-numpy reference, in a vertex-major ``(V, F)`` layout: edge vectors of a chunk of
     frames are gathers of whole rows of the ``(V, 3 f)`` coordinates, and the per-vertex mean
     of length ratios is one sparse product with the degree-normalised incidence matrix. Both
@@ -192,7 +193,7 @@ class TensionOperator:
         if deformed.ndim < 2:
             raise ValueError(f"deformed must be (..., {self.n_vertices}, 3), got {deformed.shape}")
         flat = deformed.reshape(-1, *deformed.shape[-2:])
-        if tension_jit.available():
+        if tension_jit.use_for(flat.shape[0] * self.n_vertices):
             return self.frame_major(flat).reshape(*batch, self.n_vertices)
         return self.vertex_major(flat).T.reshape(*batch, self.n_vertices)
 
@@ -435,8 +436,8 @@ def weights(t, edges, params: TensionParams | None = None, graph: VertexGraph | 
     compression, expansion : (..., V) float, each in [0, 1]; at most one is non-zero per vertex.
     """
     params = params or TensionParams()
-    if tension_jit.available() and not (
-        params.compression_iterations or params.expansion_iterations
+    if not (params.compression_iterations or params.expansion_iterations) and (
+        tension_jit.use_for(np.size(t))
     ):  # no propagation: one elementwise pass of the compiled kernel, frame-major
         t = _check_t(t)
         dtype = t.dtype if t.dtype in (np.float32, np.float64) else np.float64

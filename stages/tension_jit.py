@@ -9,9 +9,14 @@ frames run in parallel over numba's threads (``NUMBA_NUM_THREADS``, default: all
 frame is summed by one thread in edge order, so the result does not depend on the thread
 count.
 
-numba is optional: without it (or with ``TENSION_KERNEL=numpy`` in the environment)
-:func:`available` is False and :mod:`stages.tension` runs its numpy code, which the tests keep
-as the reference (the two agree to float rounding).
+The kernels pay for themselves on large batches only: importing numba and loading the cached
+kernels takes about half a second per process, and the numpy path does one ICT frame in about
+0.6 ms. :func:`use_for` therefore picks them for batches of at least :data:`MIN_ELEMENTS`
+vertex values (about 600 ICT frames; the pipeline's jobs, a few frames each, stay on numpy).
+``TENSION_KERNEL`` in the environment overrides: ``numba`` always, ``numpy`` never, ``auto``
+(the default) by size. numba is optional: without it :func:`available` is False and
+:mod:`stages.tension` runs its numpy code, which the tests keep as the reference (the two
+agree to float rounding).
 """
 
 from __future__ import annotations
@@ -21,17 +26,32 @@ import os
 
 import numpy as np
 
-#: Environment variable that picks the kernels: ``numba`` (default when installed) or ``numpy``.
+#: Environment variable that picks the kernels: ``auto`` (the default), ``numba`` or ``numpy``.
 KERNEL_ENV = "TENSION_KERNEL"
+#: Batches of at least this many vertex values (frames x vertices) use the compiled kernels.
+MIN_ELEMENTS = 2**24
+
+
+def _choice() -> str:
+    choice = os.environ.get(KERNEL_ENV, "auto").strip().lower()
+    if choice not in ("auto", "numba", "numpy"):
+        raise ValueError(f"{KERNEL_ENV} must be 'auto', 'numba' or 'numpy', got {choice!r}")
+    return choice
+
+
+def use_for(n_elements: int) -> bool:
+    """Whether a batch of ``n_elements`` vertex values runs the compiled kernels (numba is
+    imported only when they do)."""
+    choice = _choice()
+    if choice == "numpy" or (choice == "auto" and n_elements < MIN_ELEMENTS):
+        return False
+    return available()
 
 
 @functools.cache
 def _kernels():
     """The compiled kernels, or None where numba is missing or ``TENSION_KERNEL=numpy``."""
-    choice = os.environ.get(KERNEL_ENV, "numba").strip().lower()
-    if choice not in ("numba", "numpy"):
-        raise ValueError(f"{KERNEL_ENV} must be 'numba' or 'numpy', got {choice!r}")
-    if choice == "numpy":
+    if _choice() == "numpy":
         return None
     try:
         from numba import njit, prange

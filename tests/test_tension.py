@@ -310,13 +310,14 @@ def _numpy_weights(t, e, params):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_compiled_kernels_match_the_numpy_reference(dtype):
+def test_compiled_kernels_match_the_numpy_reference(dtype, monkeypatch):
     """The numba kernels (tension and the unpropagated weights) against the numpy code."""
     from stages import tension_jit
     from stages.tension import TensionOperator
 
     if not tension_jit.available():
         pytest.skip("numba not installed or TENSION_KERNEL=numpy")
+    monkeypatch.setenv(tension_jit.KERNEL_ENV, "numba")  # compiled whatever the batch size
     rng = np.random.default_rng(11)
     v, f = cylinder(n_around=40, n_along=30)
     e = edges(f)
@@ -339,7 +340,8 @@ def test_compiled_kernels_match_the_numpy_reference(dtype):
 
 
 def test_numpy_kernel_is_chosen_by_the_environment(tmp_path):
-    """``TENSION_KERNEL=numpy`` runs the reference; a bad value is one clear error."""
+    """``TENSION_KERNEL=numpy`` runs the reference; a bad value is one clear error; small
+    batches do not import numba."""
     import subprocess
     import sys
 
@@ -355,4 +357,19 @@ def test_numpy_kernel_is_chosen_by_the_environment(tmp_path):
     assert out.stdout.split()[0] == "False" and "0.5, 0.5, 0.5" in out.stdout
     env["TENSION_KERNEL"] = "fortran"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.returncode != 0 and "TENSION_KERNEL must be 'numba' or 'numpy'" in out.stderr
+    assert out.returncode != 0
+    assert "TENSION_KERNEL must be 'auto', 'numba' or 'numpy'" in out.stderr
+
+
+def test_small_batches_stay_on_numpy_without_importing_numba():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np; from stages.tension import tension, weights; "
+        "v = np.random.default_rng(0).normal(size=(50, 3)); e = np.array([[i, i + 1] for i in range(49)]); "
+        "t = tension(v, v * 0.9, e); weights(t, e); print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
