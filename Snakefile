@@ -22,7 +22,6 @@ scattergather:
 
 
 include: "workflow/rules/common.smk"
-include: "workflow/rules/code.smk"
 include: "workflow/rules/facemodel.smk"
 include: "workflow/rules/atlas.smk"
 include: "workflow/rules/simulate.smk"

@@ -137,22 +137,18 @@ def import_closure(script: str, root: str) -> list[str]:
     return sorted(set(seen.values()))
 
 
-def write_code_stamp(paths, out, log=None) -> None:
-    """Write the sha256 over the files ``paths`` (each name and content, in order) to ``out``.
+def closure_digest(paths, root) -> str:
+    """The sha256 over the files ``paths``: each one's name relative to ``root`` and content.
 
-    The stamp of a workflow script's import closure: one file that changes when any of the
-    code a rule runs changes (see ``stage_code`` in ``workflow/rules/common.smk``). ``log``
-    receives one line naming the files hashed.
+    The code parameter of a rule (``code_hash`` in ``workflow/rules/common.smk``): it changes
+    exactly when the code its script runs changes, wherever the work directory lies.
     """
     import hashlib
 
-    from stages.io import write_text
-
     digest = hashlib.sha256()
     for path in paths:
-        digest.update(os.fspath(path).encode() + b"\0")
+        name = os.path.relpath(os.fspath(path), os.fspath(root))
+        digest.update(name.encode() + b"\0")
         with open(path, "rb") as fh:
             digest.update(hashlib.sha256(fh.read()).digest())
-    write_text(out, digest.hexdigest() + "\n")
-    if log is not None:
-        write_text(log, f"{out}: sha256 of {len(paths)} files: {', '.join(map(str, paths))}\n")
+    return digest.hexdigest()

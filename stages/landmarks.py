@@ -16,8 +16,6 @@ A search result counts only when it fits as well as a correct file would (``boun
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
@@ -96,13 +94,9 @@ def search_order(model: np.ndarray, points: np.ndarray, diag: float, iterations:
     p = points - points.mean(0)
     m = m / np.sqrt((m**2).sum(1).mean())
     p = p / np.sqrt((p**2).sum(1).mean())
-    starts = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            P = np.zeros((3, 3))
-            P[np.arange(3), perm] = signs
-            if np.linalg.det(P) > 0:
-                starts.append(P)
+    from stages.register.rigid import proper_axis_maps
+
+    starts = proper_axis_maps()
     _, vm = np.linalg.eigh(np.cov(m.T))
     _, vp = np.linalg.eigh(np.cov(p.T))
     vm *= np.sign(np.linalg.det(vm))

@@ -17,11 +17,12 @@ ROOT = Path(__file__).resolve().parents[1]
 WORKFLOW_FILES = ["Snakefile", "workflow", "stages", "config", "resources", "environment.yml"]
 
 
-def copy_workflow(dest: Path) -> Path:
-    """Copy the workflow into ``dest`` (created) so the real snakemake CLI can run there."""
+def copy_workflow(dest: Path, root: Path = ROOT) -> Path:
+    """Copy the workflow (of the checkout ``root``, this one by default) into ``dest``
+    (created) so the real snakemake CLI can run there."""
     dest.mkdir(parents=True, exist_ok=True)
     for name in WORKFLOW_FILES:
-        src = ROOT / name
+        src = root / name
         if src.is_dir():
             shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
@@ -117,3 +118,22 @@ def demo_model():
     from stages.facemodel.demo import build_demo_model
 
     return build_demo_model()
+
+
+def bpy_neutral_mesh(model, name: str):
+    """A bpy mesh of ``model``'s neutral (its polygons, float32 coordinates as Blender keeps
+    them, edges computed by Blender): the add-on parity test and the tension benchmark."""
+    import bpy
+    import numpy as np
+
+    idx = np.asarray(model.faces.indices, dtype=np.int32)
+    off = np.asarray(model.faces.offsets, dtype=np.int32)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(model.n_vertices)
+    mesh.vertices.foreach_set("co", model.template.astype(np.float32).ravel())
+    mesh.loops.add(len(idx))
+    mesh.loops.foreach_set("vertex_index", idx)
+    mesh.polygons.add(len(off) - 1)
+    mesh.polygons.foreach_set("loop_start", off[:-1])
+    mesh.update(calc_edges=True)
+    return mesh

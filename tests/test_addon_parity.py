@@ -56,6 +56,7 @@ from stages.tension import (  # noqa: E402
     tension,
     weights_addon,
 )
+from tests.conftest import bpy_neutral_mesh  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -226,16 +227,7 @@ def test_small_graphs_match_addon(addon):
 # ----------------------------------------------------------------------------- ICT-FaceKit
 def _ict_object(model, scene):
     """A bpy mesh object of the ICT neutral with one shape key per expression (value 0)."""
-    idx = np.asarray(model.faces.indices, dtype=np.int32)
-    off = np.asarray(model.faces.offsets, dtype=np.int32)
-    mesh = bpy.data.meshes.new("addon_parity")
-    mesh.vertices.add(model.n_vertices)
-    mesh.vertices.foreach_set("co", model.template.astype(np.float32).ravel())
-    mesh.loops.add(len(idx))
-    mesh.loops.foreach_set("vertex_index", idx)
-    mesh.polygons.add(len(off) - 1)
-    mesh.polygons.foreach_set("loop_start", off[:-1])
-    mesh.update(calc_edges=True)
+    mesh = bpy_neutral_mesh(model, "addon_parity")
     obj = bpy.data.objects.new("addon_parity", mesh)
     scene.collection.objects.link(obj)
     obj.shape_key_add(name="Basis")

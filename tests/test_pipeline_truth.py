@@ -247,9 +247,9 @@ def test_copied_work_directory_plans_nothing(pipeline, tmp_path):
 def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, module):
     """Exactly the rules whose import closure holds the module are planned for it.
 
-    A rule's code input is the stamp of its script's closure (``results/code/<script>.sha256``,
-    rule ``code_stamp``): the edit plans the stamps of exactly the scripts whose closure holds
-    the module, and those plan their rules' jobs.
+    A rule's ``code`` parameter is the hash of its script's closure: the edit changes the
+    parameter of exactly the rules whose scripts import the module (Snakemake's params
+    trigger), and no source file is an input of any job.
     """
     import re
 
@@ -260,19 +260,17 @@ def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, mo
     with open(copy / module, "a") as fh:
         fh.write("\n# edited\n")
     text = _dry_run(copy)
-    stamps, rules, rule = set(), set(), None
+    # the jobs planned because their code parameter changed (a job whose inputs change too is
+    # planned for those, and its reason names them)
+    direct, rule = set(), None
     for line in text.splitlines():
         m = re.match(r"\s*(?:local)?(?:rule|checkpoint) (\w+):", line)
         if m:
             rule = m.group(1)
-            continue
-        if rule == "code_stamp":
-            out = re.search(r"output: results/code/(\w+)\.sha256", line)
-            if out:
-                stamps.add(out.group(1))
-        elif rule and re.search(r"reason: .*results/code/\w+\.sha256", line):
-            rules.add(rule)
-    declared = _rules_with_input(copy, module)
+        elif rule and "reason:" in line and "Params have changed" in line:
+            direct.add(rule)
+    planned = set(re.findall(r"(?m)^\s*(?:local)?(?:rule|checkpoint) (\w+):", text))
+    assert _rules_with_input(copy, module) == set()  # code is a parameter, not an input
     forced = run_snakemake(copy, *TARGETS, "-n", "--forceall", "--configfile", "config/tiny.yaml")
     in_dag = set(
         re.findall(r"(?m)^\s*(?:local)?(?:rule|checkpoint) (\w+):", forced.stdout + forced.stderr)
@@ -284,11 +282,18 @@ def test_editing_a_module_reruns_the_rules_that_import_it(pipeline, tmp_path, mo
         if (scripts / f"{rule}.py").exists()
         and str((copy / module).resolve()) in import_closure(scripts / f"{rule}.py", copy)
     }
-    print(module, "stamps", sorted(stamps), "rules", sorted(rules))
-    assert expected and declared == {"code_stamp"}  # the module is an input of stamps only
-    assert stamps == expected  # the stamps of exactly the scripts that import it
-    assert expected <= rules  # and their rules' jobs are planned for it
-    assert "build_face_model" not in stamps  # the face model does not use it
+    print(module, "planned for their params", sorted(direct), "planned", sorted(planned))
+    assert expected and direct and direct <= expected <= planned
+    assert "build_face_model" not in planned  # the face model does not use it
+
+
+def test_touching_a_module_reruns_nothing(pipeline, tmp_path):
+    import os
+
+    copy = tmp_path / "touched"
+    shutil.copytree(pipeline, copy, symlinks=True)
+    os.utime(copy / "stages" / "tension.py")
+    assert "Nothing to be done" in _dry_run(copy)
 
 
 def test_dry_run_does_not_import_bpy(pipeline):

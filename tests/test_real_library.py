@@ -122,6 +122,7 @@ def test_fixed_order_runs_all_end_to_end_from_raw_scans(lab):
     ]  # fmt: skip
     assert (qa["gate"] == "passed").all() and (qa["landmarks rigid %"] < 5).all()
     report = json.loads((results / "registered" / "p01" / "smile.json").read_text())
+    assert report["mesh_cleanup"]["duplicate_vertices"] > 0  # the PLY's seams, merged
     # scan.json's mm: the pose's scale is about 10 (model cm -> scan mm)
     assert 8 < report["transform"]["scale"] < 12
     for identity in SCANS:

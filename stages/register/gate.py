@@ -25,8 +25,9 @@ The checks (distances are percentages of the model's face bounding-box diagonal)
     identity's registered neutral) onto ``landmarks.json``, at most
     ``max_rigid_landmark_residual_percent``; a wrong label order fails here, before the fit,
     and the message names the worst points and what fits instead (the mirror order, whole
-    groups moved, shifted labels: :func:`stages.landmarks.diagnose_order`). After the fit: the RMS landmark distance left by a landmarks-only
-    similarity (Umeyama) of the fitted mesh's 68 landmarks onto ``landmarks.json``, at most
+    groups moved, shifted labels: :func:`stages.landmarks.diagnose_order`). After the fit:
+    the RMS landmark distance left by a landmarks-only similarity (Umeyama) of the fitted
+    mesh's 68 landmarks onto ``landmarks.json``, at most
     ``max_landmark_residual_percent``. Landmarks in another label order, mirrored or from
     another scan cannot be brought onto the fitted face by any similarity.
 ``face_coverage``
@@ -74,10 +75,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from stages.errors import InputError
-from stages.landmarks import diagnose_order
 from stages.schema import defaults, merged, section
 
 from .rigid import Similarity, umeyama
@@ -171,6 +170,8 @@ def _diagnosis(model_landmarks, scan_landmarks, diag, residual, bound) -> str | 
     """:func:`stages.landmarks.diagnose_order` when ``residual`` exceeds ``bound``."""
     if bound is None or residual is None or residual <= bound:
         return None
+    from stages.landmarks import diagnose_order  # scipy.optimize: not at the workflow's load
+
     return diagnose_order(np.asarray(model_landmarks), np.asarray(scan_landmarks), diag, bound)
 
 
@@ -273,6 +274,8 @@ def fit_metrics(
     density = 0.0
     if out["pose_finite"] and n_covered_skin and len(skin_vertices):
         pts = pose.inverse_apply(scan_vertices)
+        from scipy.spatial import cKDTree
+
         d, _ = cKDTree(skin_vertices).query(pts, distance_upper_bound=covered_distance)
         density = float(np.count_nonzero(np.isfinite(d)) / n_covered_skin)
     out["scan_density"] = density

@@ -496,6 +496,8 @@ def registration_report(
         "rigid_init": rigid.how,
         "scan_vertices": int(len(scan.vertices)),
         "scan_triangles": int(len(scan.tris)),
+        # what MeshLab's clean-up changed in the scan mesh (counts per filter; empty: nothing)
+        "mesh_cleanup": {k: int(v) for k, v in scan.cleanup.items() if v},
         "face_bbox_diagonal": diag_reg,
         "residual_median": median,
         "residual_p95": p95,

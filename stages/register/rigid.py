@@ -10,7 +10,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = [
     "Similarity",
@@ -116,7 +115,7 @@ def _trim(d: np.ndarray, keep: float, threshold: float | None) -> np.ndarray:
 
 def trimmed_icp(
     src: np.ndarray,
-    dst_tree: cKDTree,
+    dst_tree,
     dst: np.ndarray,
     init: Similarity,
     iterations: int = 30,
@@ -170,7 +169,7 @@ def _principal_frame(x: np.ndarray):
     return mu, V[:, order], w[order]
 
 
-def _proper_axis_maps() -> list[np.ndarray]:
+def proper_axis_maps() -> list[np.ndarray]:
     """The 24 rotations mapping coordinate axes onto signed coordinate axes."""
     out = []
     for perm in itertools.permutations(range(3)):
@@ -215,9 +214,11 @@ def coarse_alignment(
     mu_s, Vs, ws = _principal_frame(scan_s)
     mu_m, Vm, wm = _principal_frame(model_reference)
     s0 = float(np.sqrt(wm.sum() / ws.sum()))  # scan -> model scale
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(model_surface)
     best, best_score, scores = None, np.inf, []
-    for P in _proper_axis_maps():  # 24 candidates
+    for P in proper_axis_maps():  # 24 candidates
         R = Vm @ P @ Vs.T  # scan axes onto model axes
         if np.linalg.det(R) < 0:
             R = Vm @ (P * np.array([1.0, 1.0, -1.0])) @ Vs.T

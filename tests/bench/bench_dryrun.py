@@ -53,22 +53,6 @@ def dry_run(work: Path, configfile: str, shards: int | None, profile: Path | Non
     return {"seconds": seconds, "maxrss_mb": max(peak, before) / 1024.0, "jobs": jobs}
 
 
-def copy_from(root: Path, dest: Path) -> Path:
-    """Copy the workflow of the checkout ``root`` into ``dest``."""
-    import shutil
-
-    from tests.conftest import WORKFLOW_FILES
-
-    dest.mkdir(parents=True, exist_ok=True)
-    for name in WORKFLOW_FILES:
-        src = root / name
-        if src.is_dir():
-            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(src, dest / name)
-    return dest
-
-
 def _line(label, r) -> str:
     total = sum(r["jobs"].values())
     return f"{label}: {r['seconds']:.1f} s wall, peak RSS {r['maxrss_mb']:.0f} MB, {total} jobs"
@@ -78,7 +62,7 @@ def compare(a, tmp: Path) -> None:
     """This workflow against the one of ``a.reference``, alternating, best of ``a.repeat``."""
     works = {
         "this checkout": copy_workflow(tmp / "this"),
-        "reference": copy_from(Path(a.reference).resolve(), tmp / "reference"),
+        "reference": copy_workflow(tmp / "reference", Path(a.reference).resolve()),
     }
     best = {}
     for i in range(a.repeat):

@@ -52,18 +52,10 @@ def load_addon(path: Path):
 def addon_tension(addon, model, frames):
     """The add-on's ``compute_tension`` per frame: seconds per frame and its kept values."""
     import bmesh
-    import bpy
 
-    idx = np.asarray(model.faces.indices, dtype=np.int32)
-    off = np.asarray(model.faces.offsets, dtype=np.int32)
-    mesh = bpy.data.meshes.new("bench_tension")
-    mesh.vertices.add(model.n_vertices)
-    mesh.vertices.foreach_set("co", model.template.astype(np.float32).ravel())
-    mesh.loops.add(len(idx))
-    mesh.loops.foreach_set("vertex_index", idx)
-    mesh.polygons.add(len(off) - 1)
-    mesh.polygons.foreach_set("loop_start", off[:-1])
-    mesh.update(calc_edges=True)
+    from tests.conftest import bpy_neutral_mesh
+
+    mesh = bpy_neutral_mesh(model, "bench_tension")
     pristine = bmesh.new()
     pristine.from_mesh(mesh)
     pristine.verts.ensure_lookup_table()

@@ -2,7 +2,6 @@ rule tension_atlas:
     """Per-vertex mesh tension of one model expression and its UV preview (results/atlas/{expression}/)."""
     input:
         model="results/model/face_model.npz",
-        code=stage_code("tension_atlas"),
     output:
         tension="results/atlas/{expression}/tension.npz",
         preview="results/atlas/{expression}/preview.png",
@@ -20,6 +19,7 @@ rule tension_atlas:
         mem_mb=mem_request(500),
         runtime=runtime_request(5),
     params:
+        code=code_hash("tension_atlas"),
         tension=config["tension"],
         preview_size=config["atlas"]["preview_size"],
         preview_gain=config["atlas"]["preview_gain"],
@@ -31,7 +31,6 @@ rule summarize_atlas:
     """One table of the tension atlas over every expression (results/atlas/stats.csv)."""
     input:
         stats=expand("results/atlas/{expression}/stats.json", expression=ATLAS_EXPRESSIONS),
-        code=stage_code("summarize_atlas"),
     output:
         "results/atlas/stats.csv",
     log:
@@ -46,5 +45,7 @@ rule summarize_atlas:
     resources:
         mem_mb=mem_request(250),
         runtime=runtime_request(5),
+    params:
+        code=code_hash("summarize_atlas"),
     script:
         "../scripts/summarize_atlas.py"

@@ -2,7 +2,6 @@ rule coarse_mask:
     """The identity-agnostic coarse mask, hockey mask plus neck, per skin tile (results/masks/coarse.{tile}.png)."""
     input:
         model="results/model/face_model.npz",
-        code=stage_code("coarse_mask"),
     output:
         per_tile("results/masks/coarse.{tile}.png"),
     log:
@@ -16,6 +15,7 @@ rule coarse_mask:
         mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("coarse_mask"),
         size=TEXTURE_SIZE,
         feather_px=config["clean"]["coarse_feather_px"],
         regions=config["clean"]["coarse_regions"],
@@ -33,7 +33,6 @@ rule fine_mask:
         raw_displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
         coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
         coarse=per_tile("results/masks/coarse.{tile}.png"),
-        code=stage_code("fine_mask"),
     output:
         masks=per_tile("results/masks/{identity}/fine.{tile}.png"),
         preview="results/masks/{identity}/fine_preview.png",
@@ -50,6 +49,7 @@ rule fine_mask:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("fine_mask"),
         clean_albedo=clean_albedo_paths,
         clean_displacement=clean_displacement_paths,
         clean=config["clean"]["params"],
@@ -67,7 +67,6 @@ rule clean_textures:
         clean_displacement=clean_neutral("displacement"),
         coarse=per_tile("results/masks/coarse.{tile}.png"),
         fine=per_tile("results/masks/{identity}/fine.{tile}.png"),
-        code=stage_code("clean_textures"),
     output:
         albedo=per_tile("results/textures_clean/{identity}/{expression}/albedo.{tile}.exr"),
         displacement=per_tile(
@@ -89,6 +88,7 @@ rule clean_textures:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("clean_textures"),
         clean_albedo=clean_albedo_paths,
         clean_displacement=clean_displacement_paths,
         clean=config["clean"]["params"],
@@ -105,7 +105,6 @@ rule repair_neutral:
         coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
         override_albedo=neutral_override("albedo"),
         override_displacement=neutral_override("displacement"),
-        code=stage_code("repair_neutral"),
     output:
         albedo=per_tile("results/textures_clean/{identity}/neutral/albedo.{tile}.exr"),
         displacement=per_tile("results/textures_clean/{identity}/neutral/displacement.{tile}.exr"),
@@ -123,5 +122,7 @@ rule repair_neutral:
     resources:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
+    params:
+        code=code_hash("repair_neutral"),
     script:
         "../scripts/repair_neutral.py"

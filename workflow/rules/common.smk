@@ -11,7 +11,7 @@ from snakemake.utils import validate
 sys.path.insert(0, workflow.basedir)
 
 from stages import layout  # noqa: E402
-from stages.closure import import_closure, write_code_stamp  # noqa: E402
+from stages.closure import closure_digest, import_closure  # noqa: E402
 from stages.config import (  # noqa: E402
     check_config,
     coarse_user_masks,
@@ -60,29 +60,23 @@ wildcard_constraints:
     identity=r"[A-Za-z0-9][A-Za-z0-9_\-]*",
 
 
-def workdir_path(path):
-    """``path`` relative to the working directory when it lies inside it (else absolute).
+def code_hash(script):
+    """A rule's code parameter: the sha256 of its script and the script's import closure.
 
-    Relative code inputs keep a copied or moved work directory up to date.
+    Snakemake reruns a job whose parameters changed since it ran (its params rerun trigger),
+    so editing a stage module reruns exactly the jobs of the rules whose closure holds it, and
+    a file whose content did not change (a fresh checkout, a copied work directory) reruns
+    nothing. Computed once per script when the workflow loads.
     """
-    rel = os.path.relpath(path)
-    return path if rel.startswith(os.pardir) else rel
+    if script not in CODE_HASHES:
+        path = os.path.join(workflow.basedir, "workflow", "scripts", f"{script}.py")
+        CODE_HASHES[script] = closure_digest(
+            [path, *import_closure(path, workflow.basedir)], workflow.basedir
+        )
+    return CODE_HASHES[script]
 
 
-def code_closure(script):
-    """The files a workflow script runs: itself and its import closure of stage modules."""
-    path = os.path.join(workflow.basedir, "workflow", "scripts", f"{script}.py")
-    return [workdir_path(p) for p in [path, *import_closure(path, workflow.basedir)]]
-
-
-def stage_code(script):
-    """A rule's code input: the stamp of its script's import closure (rule ``code_stamp``).
-
-    Editing a file of the closure reruns the stamp and so exactly the jobs of the rules whose
-    closure holds it; each job has this one code input instead of its 20-30 source files, which
-    keeps the DAG small (the dry run at the paper's scale builds several thousand jobs).
-    """
-    return f"results/code/{script}.sha256"
+CODE_HASHES = {}
 
 
 def model_inputs():
@@ -437,4 +431,3 @@ def runtime_request(base_min, per_megatexel_min=0):
         return int(math.ceil((base_min + per_megatexel_min * MEGATEXELS) * attempt))
 
     return runtime
-

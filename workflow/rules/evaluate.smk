@@ -13,7 +13,6 @@ rule render_analog:
     input:
         model="results/model/face_model.npz",
         scans=expand("results/scans/{identity}", identity=EXPRESSION_IDENTITIES),
-        code=stage_code("render_analog"),
     output:
         # one folder: a test set in the shards' layout, read as a whole
         directory(ANALOG_DIR),
@@ -29,6 +28,7 @@ rule render_analog:
         runtime=30,
         tmpdir=job_tmpdir("render_analog"),
     params:
+        code=code_hash("render_analog"),
         identities=EXPRESSION_IDENTITIES,
         views=EVAL["analog_views"],
         other_views=EVAL["analog_other_views"],
@@ -43,7 +43,6 @@ rule train_landmarks:
     """Trains the landmark CNN on one render variant's training shards (results/landmarks/{variant}/)."""
     input:
         shards=train_shards,
-        code=stage_code("train_landmarks"),
     output:
         model="results/landmarks/{variant}/model.pt",
         summary="results/landmarks/{variant}/train.json",
@@ -60,6 +59,7 @@ rule train_landmarks:
         mem_mb=3000,
         runtime=30,
     params:
+        code=code_hash("train_landmarks"),
         arch=EVAL["model"],
         train=EVAL["train"],
         seed=config["seed"],
@@ -72,7 +72,6 @@ rule evaluate_landmarks:
     input:
         checkpoint=model_checkpoint,
         sets=test_set_inputs,
-        code=stage_code("evaluate_landmarks"),
     output:
         metrics="results/evaluation/models/{model}.csv",
         errors="results/evaluation/models/{model}_nme.csv",
@@ -89,6 +88,7 @@ rule evaluate_landmarks:
         mem_mb=3000,
         runtime=20,
     params:
+        code=code_hash("evaluate_landmarks"),
         sets=TEST_SETS,
         arch=EVAL["model"],
         closed_eye_aperture=EVAL["closed_eye_aperture"],
@@ -104,7 +104,6 @@ rule report:
         errors=expand("results/evaluation/models/{model}_nme.csv", model=EVAL_MODELS),
         training=expand("results/landmarks/{variant}/train.json", variant=VARIANTS),
         previews=[p for paths, _ in REPORT_PREVIEWS.values() for p in paths],
-        code=stage_code("report"),
     output:
         summary=report(
             "results/evaluation/summary.md", category="Metrics", labels={"table": "all sets"}
@@ -153,6 +152,7 @@ rule report:
         mem_mb=2000,
         runtime=10,
     params:
+        code=code_hash("report"),
         sets=list(TEST_SETS),
         skipped=SKIPPED_SETS,
         previews={fig: len(paths) for fig, (paths, _) in REPORT_PREVIEWS.items()},
@@ -166,7 +166,6 @@ rule train_normals:
     """Trains the normals U-Net on one render variant's training shards (results/normals/{variant}/)."""
     input:
         shards=train_shards,
-        code=stage_code("train_normals"),
     output:
         model="results/normals/{variant}/model.pt",
         summary="results/normals/{variant}/train.json",
@@ -183,6 +182,7 @@ rule train_normals:
         mem_mb=3000,
         runtime=30,
     params:
+        code=code_hash("train_normals"),
         normals=NORMALS,
         seed=config["seed"],
     script:
@@ -194,7 +194,6 @@ rule evaluate_normals:
     input:
         checkpoint="results/normals/{variant}/model.pt",
         sets=normal_set_inputs,
-        code=stage_code("evaluate_normals"),
     output:
         metrics="results/evaluation/normals/{variant}.csv",
         per_image="results/evaluation/normals/{variant}_per_image.csv",
@@ -211,6 +210,7 @@ rule evaluate_normals:
         mem_mb=3000,
         runtime=20,
     params:
+        code=code_hash("evaluate_normals"),
         sets=NORMAL_SETS,
         normals=NORMALS,
     script:
@@ -224,7 +224,6 @@ rule normals_report:
         per_image=expand("results/evaluation/normals/{variant}_per_image.csv", variant=VARIANTS),
         checkpoints=[f"results/normals/{v}/model.pt" for v in ("base", "full") if v in VARIANTS],
         sets=normal_set_inputs,
-        code=stage_code("normals_report"),
     output:
         html=report(
             "results/evaluation/normals.html",
@@ -250,6 +249,7 @@ rule normals_report:
         mem_mb=3000,
         runtime=10,
     params:
+        code=code_hash("normals_report"),
         sets=NORMAL_SETS,
         figure_set=NORMALS_FIGURE_SET,
         normals=NORMALS,

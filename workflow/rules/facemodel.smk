@@ -2,7 +2,6 @@ rule build_face_model:
     """The face model (demo or ICT-FaceKit) as one archive (results/model/face_model.npz)."""
     input:
         model_inputs(),
-        code=stage_code("build_face_model"),
     output:
         "results/model/face_model.npz",
     log:
@@ -16,6 +15,7 @@ rule build_face_model:
         mem_mb=mem_request(500),
         runtime=runtime_request(10),
     params:
+        code=code_hash("build_face_model"),
         model=config["model"],
     script:
         "../scripts/build_face_model.py"

@@ -2,7 +2,6 @@ rule list_render_pool:
     """Lists the render texture pool, every textured identity's clean neutral and wrinkle maps (results/renders/texture_pool.json)."""
     input:
         textures=lambda wildcards: render_pool_files(),
-        code=stage_code("list_render_pool"),
     output:
         "results/renders/texture_pool.json",
     log:
@@ -17,6 +16,7 @@ rule list_render_pool:
         mem_mb=500,
         runtime=5,
     params:
+        code=code_hash("list_render_pool"),
         identities=IDENTITIES,
         clean_root=CLEAN_ROOT,
         tiles=TILES,

@@ -4,7 +4,6 @@ rule register_scan:
         model="results/model/face_model.npz",
         scan=scan_input,
         neutral=neutral_registration,
-        code=stage_code("register_scan"),
     output:
         npz="results/registered/{identity}/{expression}.npz",
         report="results/registered/{identity}/{expression}.json",
@@ -26,6 +25,7 @@ rule register_scan:
         mem_mb=mem_request(1200, 250),
         runtime=runtime_request(15, 2),
     params:
+        code=code_hash("register_scan"),
         scan_dir=scan_dir,
         texture_size=TEXTURE_SIZE,
         params=config["registration"]["params"],
@@ -39,7 +39,6 @@ rule registration_qa:
     """One row per registered scan: landmark residuals, coverage, residuals, far vertices and the quality gate's verdict (results/evaluation/registration.csv, the report's Registration page)."""
     input:
         reports=[p.replace(".npz", ".json") for p in registration_outputs()],
-        code=stage_code("registration_qa"),
     output:
         csv="results/evaluation/registration.csv",
         html=report(
@@ -58,5 +57,7 @@ rule registration_qa:
     resources:
         mem_mb=mem_request(300),
         runtime=runtime_request(5),
+    params:
+        code=code_hash("registration_qa"),
     script:
         "../scripts/registration_qa.py"

@@ -3,7 +3,6 @@ rule render_shard:
     input:
         model="results/model/face_model.npz",
         textures=render_textures,
-        code=stage_code("render_shard"),
     output:
         # one folder per variant: a shard is a dataset unit (images, truth, metadata, manifest)
         [directory(f"results/renders/{variant}/{{scatteritem}}") for variant in VARIANTS],
@@ -22,6 +21,7 @@ rule render_shard:
         runtime=runtime_request(RENDER_MINUTES),
         tmpdir=job_tmpdir("render_shard"),
     params:
+        code=code_hash("render_shard"),
         variants=VARIANTS,
         images_per_shard=config["render_shards"]["images_per_shard"],
         seed=config["seed"],
@@ -36,7 +36,6 @@ rule render_showcase:
     input:
         model="results/model/face_model.npz",
         textures=render_textures,
-        code=stage_code("render_showcase"),
     output:
         report(
             "results/report/showcase.png",
@@ -55,6 +54,7 @@ rule render_showcase:
         runtime=runtime_request(15),
         tmpdir=job_tmpdir("render_showcase"),
     params:
+        code=code_hash("render_showcase"),
         identity=SHOWCASE_IDENTITY,
         expressions=SHOWCASE_POSED,
         size=config["showcase"]["size"],

@@ -2,7 +2,6 @@ rule simulate_scans:
     """Simulates one identity's raw scans and their truth, in the real-scan input layout (results/scans/{identity}/)."""
     input:
         model="results/model/face_model.npz",
-        code=stage_code("simulate_scans"),
     output:
         # one folder: the simulator writes an identity atomically (built beside its place, then
         # renamed), and it is the unit users name to rerun an identity
@@ -18,6 +17,7 @@ rule simulate_scans:
         mem_mb=mem_request(500, 300),
         runtime=runtime_request(10, 1),
     params:
+        code=code_hash("simulate_scans"),
         seed=config["seed"],
         index=identity_index,
         expressions=identity_posed,

@@ -5,7 +5,6 @@ rule tension_maps:
         neutral="results/registered/{identity}/neutral.npz",
         expressions=expression_registrations,
         reference=clean_neutral("albedo"),
-        code=stage_code("tension_maps"),
     output:
         # one folder: its files are one per expression scan, and a real library's identities
         # have different expression sets, unknown to a static output pattern
@@ -25,6 +24,7 @@ rule tension_maps:
         mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("tension_maps"),
         expressions=identity_expressions,
         clean_albedo=clean_albedo_paths,
         tension=config["tension"],
@@ -40,7 +40,6 @@ rule aggregate_wrinkles:
         cleaned=cleaned_textures,
         clean_albedo=clean_neutral("albedo"),
         clean_displacement=clean_neutral("displacement"),
-        code=stage_code("aggregate_wrinkles"),
     output:
         maps=expand("results/wrinkles/{{identity}}/{map}.{tile}.exr", map=MAP_NAMES, tile=TILES),
         manifest="results/wrinkles/{identity}/manifest.json",
@@ -60,6 +59,7 @@ rule aggregate_wrinkles:
         mem_mb=mem_request(500, 150),
         runtime=runtime_request(5, 1),
     params:
+        code=code_hash("aggregate_wrinkles"),
         expressions=identity_expressions,
         cleaned=cleaned_paths,
         clean_albedo=clean_albedo_paths,
@@ -76,7 +76,6 @@ checkpoint select_graft_source:
         target=clean_neutral("albedo"),
         candidates=candidate_neutrals,
         coarse=per_tile("results/masks/coarse.{tile}.png"),
-        code=stage_code("select_graft_source"),
     output:
         "results/graft/{identity}.json",
     log:
@@ -94,6 +93,7 @@ checkpoint select_graft_source:
         mem_mb=mem_request(250, 50),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("select_graft_source"),
         target_albedo=clean_albedo_paths,
         candidates=candidate_albedo_paths,
         tiles=TILES,
@@ -110,7 +110,6 @@ rule graft_wrinkles:
         selection="results/graft/{identity}.json",
         target_albedo=clean_neutral("albedo"),
         target_displacement=clean_neutral("displacement"),
-        code=stage_code("graft_wrinkles"),
     output:
         maps=expand("results/wrinkles/{{identity}}/{map}.{tile}.exr", map=MAP_NAMES, tile=TILES),
         manifest="results/wrinkles/{identity}/manifest.json",
@@ -130,6 +129,7 @@ rule graft_wrinkles:
         mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
     params:
+        code=code_hash("graft_wrinkles"),
         tiles=TILES,
     script:
         "../scripts/graft_wrinkles.py"
