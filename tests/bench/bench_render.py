@@ -6,6 +6,13 @@ validation + scene build) against a 50-image shard (extrapolated from the images
 and the peak resident memory after every image.
 
 Run: ``.venv/bin/python tests/bench/bench_render.py [n_images] [texture_size]``
+
+``.venv/bin/python tests/bench/bench_render.py --study [n_images]`` instead renders the same
+images with the defaults and with each alternative setting (fewer denoising, coarser dicing,
+fixed subdivision, no denoising) and with 64 samples as the reference, and prints each
+setting's seconds per image, its ratio to the defaults measured in the same run, and the RMSE
+of its 8-bit images against the 64-sample ones next to the defaults' (a setting whose error
+exceeds the defaults' changes the image beyond the sampling noise).
 """
 
 from __future__ import annotations
@@ -114,6 +121,75 @@ def main(n_images: int = 6, texture_size: int = 1024) -> None:
         print(f"ru_maxrss growth image 2 -> {len(rss)}: {rss[-1] - rss[1]:.1f} MiB")
 
 
+#: --study: setting name -> render config overrides (the defaults first, the reference last).
+STUDY = {
+    "defaults": {},
+    "denoise_quality FAST": {"denoise_quality": "FAST"},
+    "no denoising": {"denoise": False},
+    "dicing_rate 1.5": {"displacement": {"dicing_rate": 1.5}},
+    "dicing_rate 2": {"displacement": {"dicing_rate": 2.0}},
+    "fixed subdivision, levels 1": {"displacement": {"method": "fixed", "levels": 1}},
+    "fixed subdivision, levels 2": {"displacement": {"method": "fixed", "levels": 2}},
+    "64 samples (reference)": {"samples": 64},
+}
+
+
+def _study_images(folder) -> dict:
+    from pathlib import Path
+
+    from stages.imageio import read_image
+
+    d = Path(folder) / "full" / "0"
+    return {f.name: read_image(f)[..., :3] for f in sorted(d.glob("[0-9]*.png"))}
+
+
+def study(n_images: int = 5, texture_size: int = 1024) -> None:
+    """Every setting of :data:`STUDY` on the same images (see the module docstring)."""
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from conftest import ict_root
+
+    from stages.facemodel.ict import load_ict
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_render-study-"))
+    model = load_ict(ict_root(), progress=lambda *_: None)
+    model.save(tmp / "face_model.npz")
+    rng = np.random.default_rng(0)
+    tex = {}
+    for kind in R.TEXTURE_KINDS:
+        for t in model.skin_tiles:
+            c = 1 if kind.endswith("displacement") else 3
+            a = (0.0 if c == 1 else 0.5) + (0.05 if c == 1 else 0.1) * rng.standard_normal(
+                (texture_size, texture_size, c)
+            )
+            write_image(tmp / f"{kind}.{t}.exr", a.astype(np.float32))
+        tex[kind] = str(tmp / f"{kind}.<UDIM>.exr")
+    base = {"resolution": 256, "samples": 16, "denoise": True, "threads": 2}
+    seconds, images = {}, {}
+    for name, override in STUDY.items():
+        out = tmp / name.replace(" ", "_")
+        res = R.render_shard(tmp / "face_model.npz", {"idA": tex}, out, shard=0, n_shards=1,
+                             images_per_shard=n_images, variants=["full"], seed=0,
+                             config={**base, **override}, progress=lambda *_: None)  # fmt: skip
+        sec = np.asarray(res["seconds"])
+        seconds[name] = float(sec[1:].mean() if len(sec) > 1 else sec[0])
+        images[name] = _study_images(out)
+    ref = images["64 samples (reference)"]
+    print(f"ICT model, 256 px, 16 samples unless stated, 2 threads, {n_images} images each")
+    for name in STUDY:
+        line = (
+            f"{name}: {seconds[name]:.2f} s per image ({seconds[name] / seconds['defaults']:.2f}x"
+        )
+        line += " the defaults)"
+        if name != "64 samples (reference)":
+            err = [np.sqrt(np.mean((images[name][f] - ref[f]) ** 2)) * 255 for f in ref]
+            line += f", RMSE against 64 samples {np.mean(err):.2f} of 255"
+        print(line, flush=True)
+
+
 if __name__ == "__main__":
-    args = [int(a) for a in sys.argv[1:]]
-    main(*args)
+    if sys.argv[1:2] == ["--study"]:
+        study(*[int(a) for a in sys.argv[2:]])
+    else:
+        main(*[int(a) for a in sys.argv[1:]])
