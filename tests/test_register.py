@@ -722,7 +722,7 @@ def test_simulated_identity(demo_model, tmp_path):
 
 
 @pytest.mark.parametrize("ext", [".png", ".jpg"])
-def test_8bit_albedo_is_decoded_from_srgb(good_scan, tmp_path, ext):
+def test_8bit_albedo_is_decoded_from_srgb(demo_model, good_scan, tmp_path, ext):
     """An 8-bit albedo (a photograph's PNG or JPEG) holds sRGB values: the scan reader gives
     back the linear albedo of the EXR it was made from (to 8-bit and JPEG precision)."""
     import cv2
@@ -743,3 +743,14 @@ def test_8bit_albedo_is_decoded_from_srgb(good_scan, tmp_path, ext):
     assert np.median(np.abs(got - linear)) < tol, np.median(np.abs(got - linear))
     # read as linear data it would be much too bright (the bug this guards against)
     assert np.median(np.abs(encoded / 255.0 - linear)) > 5 * tol
+    # and the baked texture is the EXR's (the albedo does not move the registration)
+    from stages.register import register_scan
+
+    quiet = {"progress": lambda *_: None}
+    exr = register_scan(demo_model, good_scan, texture_size=32, **quiet).textures
+    baked = register_scan(demo_model, d, texture_size=32, **quiet).textures
+    for tile, t in exr.items():
+        np.testing.assert_array_equal(baked[tile]["coverage"], t["coverage"])
+        cov = t["coverage"]
+        diff = np.abs(baked[tile]["albedo"][cov] - t["albedo"][cov])
+        assert np.median(diff) < tol and cov.any(), np.median(diff)

@@ -138,7 +138,17 @@ OPS = {"read": read, "clean": clean, "write": write}
 
 def main(argv: list[str]) -> int:
     """Answer one request; 0 when the result holds the op's arrays, 1 when it holds an error."""
-    request, result = argv
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m stages.mesh.meshlab_worker",
+        description="Run one pymeshlab request (read, clean or write a mesh) for "
+        "stages.mesh.meshlab, in a process of its own.",
+    )
+    ap.add_argument("request", help="the request .npz (op, params, arrays)")
+    ap.add_argument("result", help="the result .npz to write (arrays, or an error)")
+    args = ap.parse_args(argv)
+    request, result = args.request, args.result
     with np.load(request, allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files}
     op = str(arrays.pop("op"))

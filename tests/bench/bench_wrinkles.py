@@ -3,7 +3,11 @@
 Run by hand (not part of the test suite); prints the figures:
 
     .venv/bin/python tests/bench/bench_wrinkles.py [--size 4096] [--expressions 10]
-        [--threads 2] [--skip-io] [--ict PATH]
+        [--threads 2] [--skip-io] [--ict PATH] [--reference PATH]
+
+``--reference`` names another checkout (``git worktree add ../ref <commit>``): the ``io`` case
+also runs on its ``stages`` package, on the same files in the same run, and the ratio is
+printed.
 
 Each case runs in its own subprocess so that its peak resident memory (``ru_maxrss``) is its
 own:
@@ -33,7 +37,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+#: The checkout whose stages a case runs (``--reference`` runs the io case on another one).
+STAGES_ROOT = os.environ.get("BENCH_STAGES_ROOT", str(ROOT))
+sys.path.insert(0, STAGES_ROOT)
 
 
 def _maxrss_mb() -> float:
@@ -166,11 +172,12 @@ def case_raster(a):
     return res
 
 
-def _sub(case, a, extra=()):
+def _sub(case, a, extra=(), stages_root=None):
     cmd = [sys.executable, __file__, "--case", case, "--size", str(a.size), "--expressions",
            str(a.expressions), "--threads", str(a.threads), "--block-rows", str(a.block_rows),
            "--ict", str(a.ict), *extra]  # fmt: skip
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    env = dict(os.environ, BENCH_STAGES_ROOT=str(stages_root or ROOT))
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -184,6 +191,7 @@ def main():
     ap.add_argument("--folder")
     ap.add_argument("--skip-io", action="store_true")
     ap.add_argument("--no-checksums", action="store_true")
+    ap.add_argument("--reference", help="another checkout whose io case runs alongside")
     ap.add_argument(
         "--ict", default=os.environ.get("ICT_FACEKIT", ROOT.parent / "shared" / "ict-facekit")
     )
@@ -215,6 +223,10 @@ def main():
                 label = "without" if extra else "with"
                 print(f"  run_aggregate with file IO ({label} sha256): {r['seconds']:.2f} s, "
                       f"peak RSS {r['maxrss_mb']:.0f} MB")  # fmt: skip
+                if a.reference:
+                    ref = _sub("io", a, ["--folder", folder, *extra], Path(a.reference).resolve())
+                    print(f"    reference checkout: {ref['seconds']:.2f} s "
+                          f"({ref['seconds'] / r['seconds']:.2f}x this one's time)")  # fmt: skip
     r = _sub("raster", a)
     print(f"rasterisation ({r['model']}, {r['vertices']} vertices, tiles {r['tiles']}, {S} px):")
     print(f"  UV lookup + padding (geometry, once per job and tile): {r['seconds_lookup']:.2f} s;"
