@@ -52,18 +52,6 @@ def point_name(i: int) -> str:
     raise ValueError(f"iBUG-68 has points 0-67, not {i}")
 
 
-def _similarity(src: np.ndarray, dst: np.ndarray):
-    """Umeyama similarity ``dst ~ s R src + t``: (s, R, t)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    R = U @ D @ Vt
-    var = (a**2).sum() / len(src)
-    s = float(np.trace(np.diag(S) @ D) / var) if var > 0 else 1.0
-    return s, R, mu_d - s * R @ mu_s
-
-
 def point_residuals(model: np.ndarray, points: np.ndarray, diag: float) -> np.ndarray:
     """Distance of each file point to its model point after the landmarks-only similarity.
 
@@ -74,10 +62,12 @@ def point_residuals(model: np.ndarray, points: np.ndarray, diag: float) -> np.nd
     diag : float
         The face diagonal in model units: distances are percent of it.
     """
-    s, R, t = _similarity(model, points)
-    if not s > 0:
+    from stages.register.rigid import umeyama
+
+    T = umeyama(model, points)
+    if not T.scale > 0:
         return np.full(len(model), np.inf)
-    return 100 * np.linalg.norm((s * model @ R.T + t) - points, axis=1) / s / diag
+    return 100 * np.linalg.norm(T.apply(model) - points, axis=1) / T.scale / diag
 
 
 def _rms(d: np.ndarray) -> float:
@@ -94,7 +84,7 @@ def search_order(model: np.ndarray, points: np.ndarray, diag: float, iterations:
     p = points - points.mean(0)
     m = m / np.sqrt((m**2).sum(1).mean())
     p = p / np.sqrt((p**2).sum(1).mean())
-    from stages.register.rigid import proper_axis_maps
+    from stages.register.rigid import Similarity, proper_axis_maps, umeyama
 
     starts = proper_axis_maps()
     _, vm = np.linalg.eigh(np.cov(m.T))
@@ -103,15 +93,15 @@ def search_order(model: np.ndarray, points: np.ndarray, diag: float, iterations:
     vp *= np.sign(np.linalg.det(vp))
     best = (None, np.inf)
     for P in starts:  # 24 starting rotations; a few dozen 68x68 assignments each
-        s, R, t = 1.0, vp @ P @ vm.T, np.zeros(3)
+        T = Similarity(1.0, vp @ P @ vm.T, np.zeros(3))
         labels = None
         for _ in range(iterations):
-            rows, cols = linear_sum_assignment(cdist(p, s * m @ R.T + t))
+            rows, cols = linear_sum_assignment(cdist(p, T.apply(m)))
             new = cols[np.argsort(rows)]
             if labels is not None and (new == labels).all():
                 break
             labels = new
-            s, R, t = _similarity(m[labels], p)
+            T = umeyama(m[labels], p)
         rms = _rms(point_residuals(model[labels], points, diag))
         if rms < best[1]:
             best = (labels, rms)
