@@ -38,6 +38,17 @@ COLUMNS = [
 ]
 
 
+#: Decimals of the HTML page's columns (the CSV keeps four significant digits).
+DECIMALS = {
+    "landmarks rigid %": 2,
+    "landmarks fit %": 2,
+    "face coverage": 3,
+    "residual median %": 4,
+    "residual p95 %": 4,
+    "far share": 3,
+}
+
+
 def _number(x):
     return np.nan if x is None else float(x)
 
@@ -92,5 +103,6 @@ def write_registration_qa(reports, csv_path, html_path) -> pd.DataFrame:
         f"share: covered face vertices farther than {FAR_PERCENT:g}% of the diagonal from the "
         "scan."
     )
-    write_html(html_path, "Registration QA", [("", text, table.set_index("identity"))])
+    shown = table.round(DECIMALS).set_index("identity")  # as many digits as a reader uses
+    write_html(html_path, "Registration QA", [("", text, shown)])
     return table
