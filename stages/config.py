@@ -249,23 +249,62 @@ def showcase_settings(config: dict, expression_identities) -> tuple:
     return identity, {e: dict(posed[e]) for e in show["expressions"]}
 
 
+#: The simulated library's folder (``scans.source: demo``).
+SIMULATED_ROOT = "results/scans"
+
+
+def scan_sources(config: dict) -> list:
+    """``scans.source`` as a list: ``"demo"`` (the simulator) and scan library folders."""
+    source = config["scans"]["source"]
+    return [source] if isinstance(source, str) else list(source)
+
+
 def identity_table(config: dict) -> list:
-    """Rows ``{"identity", "index", "expressions"}`` of every identity, known at dry-run time.
+    """Rows ``{"identity", "index", "expressions", "root", "simulated"}`` of every identity,
+    known at dry-run time.
 
-    For the simulator the table follows from the config; for a real scan library it is the
+    For the simulator the rows follow from the config; for a real scan library they are the
     library's folders (an identity's expressions are its scan folders other than ``neutral``).
-    """
-    scans = config["scans"]
-    if scans["source"] == "demo":
-        from stages.simulate import identity_table as sim_table
+    Several sources (``scans.source`` a list) give their rows in order; ``root`` is the folder
+    an identity's scans are in (``results/scans`` for the simulator) and ``index`` counts over
+    all of them (the simulated identities keep the simulator's own, the others follow).
 
-        posed = list(posed_expressions(config))
-        rows = sim_table(scans["identities"], scans["expression_identities"], posed)
-        return [
-            {"identity": name, "index": i, "expressions": posed if has else []}
-            for i, (name, has) in enumerate(rows)
-        ]
-    return library_rows(scans["source"])
+    Raises
+    ------
+    InputError
+        A layout problem (named), or one identity name in two sources.
+    """
+    rows = []
+    for source in scan_sources(config):
+        if source == "demo":
+            from stages.simulate import identity_table as sim_table
+
+            scans = config["scans"]
+            posed = list(posed_expressions(config))
+            table = sim_table(scans["identities"], scans["expression_identities"], posed)
+            part = [
+                {"identity": name, "index": i, "expressions": posed if has else [],
+                 "root": SIMULATED_ROOT, "simulated": True}
+                for i, (name, has) in enumerate(table)
+            ]  # fmt: skip
+        else:
+            part = [{**r, "root": source, "simulated": False} for r in library_rows(source)]
+        rows.extend(part)
+    seen = {}
+    for row in rows:
+        other = seen.setdefault(row["identity"], row)
+        if other is not row:
+            where = "the simulated library" if other["simulated"] else other["root"]
+            raise InputError(
+                f"identity {row['identity']!r} is in two scan libraries ({where} and this one): "
+                "identity names must be unique across scans.source",
+                os.path.join(row["root"], row["identity"]) if not row["simulated"] else None,
+            )
+    # the simulated identities keep the simulator's indices (they seed its draws); the others
+    # count on after them
+    n_sim = sum(r["simulated"] for r in rows)
+    later = iter(range(n_sim, n_sim + len(rows)))
+    return [row if row["simulated"] else {**row, "index": next(later)} for row in rows]
 
 
 def _identity_row(root: str, name: str, index: int) -> dict:
@@ -384,7 +423,7 @@ def check_config(config: dict) -> None:
     """
     check_finite(config)
     model_expression_names(config)
-    if config["scans"]["source"] == "demo":
+    if "demo" in scan_sources(config):
         posed_expressions(config)
     from stages.clean import CleanParams
     from stages.register import check_params

@@ -51,6 +51,9 @@ MAP_NAMES = (
 TEXTURE_KINDS = ("albedo", "displacement")
 #: The render shards' texture pool listing.
 TEXTURE_POOL = os.path.join(RENDERS, "texture_pool.json")
+#: The graft candidate listing. Its leading underscore keeps it apart from the selections,
+#: ``results/graft/{identity}.json``: no identity name starts with one.
+GRAFT_CANDIDATES = os.path.join(GRAFT, "_candidates.json")
 
 
 def texture(identity: str, scan: str, kind: str, tile: int, clean: bool = False) -> str:

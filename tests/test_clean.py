@@ -540,3 +540,57 @@ def test_run_repair_neutral_edit_layer_and_override(tmp_path):
             *args, override_albedo=[o / "clean_albedo.1001.exr"],
             override_displacement=[o / "clean_displacement.1001.exr"], **QUIET,
         )  # fmt: skip
+
+
+# ---------------------------------------------------------------- automatic artefact mask
+def test_auto_mask_finds_the_simulated_artefacts(demo_data):
+    """Without an artist's layer the local-median outlier test finds hair, stubble, speckle and
+    highlights on the raw neutral, and flags almost nothing on the true (clean) one."""
+    from stages.clean.auto import AutoMaskParams, auto_artefact_region, keep_mask
+
+    model, coarse, ids = demo_data
+    p = AutoMaskParams()
+    for index, (_, data) in ids.items():
+        for t, d in data.items():
+            n = d["neutral"]
+            covered = np.ones(n["artefacts"].shape, bool)
+            keep = keep_mask(model, SIZE, p)[t]
+            found = auto_artefact_region(n["raw_a"], n["raw_d"], covered, p, keep)
+            region = coarse[t] > 0
+            iou_face = _iou(found, n["artefacts"], region)
+            iou_tile = _iou(found, n["artefacts"], covered)
+            assert iou_tile >= 0.8 and iou_face >= 0.6, (index, t, iou_tile, iou_face)
+            assert not (found & keep).any()
+            clean = auto_artefact_region(d["clean_a"], d["clean_d"], covered, p, keep)
+            assert clean.mean() < 0.002, (index, t, clean.mean())
+
+
+def test_run_repair_neutral_automatic_when_nothing_is_marked(demo_data, tmp_path):
+    import json
+
+    from stages.clean import run_repair_neutral
+
+    model, _, ids = demo_data
+    root, data = ids[1]
+    t = model.skin_tiles[0]
+    tr = root / "truth" / "neutral"
+    out = tmp_path / "clean"
+    blank = tmp_path / "edit.png"
+    write_image(blank, np.zeros((SIZE, SIZE), np.float32))
+    cov = tmp_path / "coverage.png"
+    write_image(cov, np.ones((SIZE, SIZE), np.float32))
+    args = ([tr / f"raw_albedo.{t}.exr"], [tr / f"raw_displacement.{t}.exr"], [blank], [cov],
+            [out / f"albedo.{t}.exr"], [out / f"displacement.{t}.exr"], out / "repair.json")  # fmt: skip
+    report = run_repair_neutral(*args, auto_mask={}, model=model, **QUIET)
+    assert report["source"] == "automatic"
+    art = data[t]["neutral"]["artefacts"]
+    repaired = read_image(out / f"albedo.{t}.exr")
+    raw, true = data[t]["neutral"]["raw_a"], data[t]["clean_a"]
+    # the repair brings the artefact texels most of the way to the true skin
+    err_raw = np.abs(raw - true)[art].mean()
+    err_rep = np.abs(repaired - true)[art].mean()
+    assert err_rep < 0.35 * err_raw, (err_raw, err_rep)
+    assert json.loads((out / "repair.json").read_text())["source"] == "automatic"
+    # switched off: used unrepaired
+    report = run_repair_neutral(*args, auto_mask=None, **QUIET)
+    assert report["source"] == "none" and report["tiles"][str(t)]["repaired_texels"] == 0

@@ -21,7 +21,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from stages.errors import InputError
-from stages.imageio import write_image
+from stages.imageio import srgb_to_linear, write_image
 from stages.mesh import Mesh, Polygons, read_obj, write_ply
 from stages.mesh.meshlab import (
     CLEANUP_KEYS,
@@ -123,9 +123,12 @@ def test_obj_material_texture(tmp_path):
 
 
 # ---------------------------------------------------------------------------- glTF
-def _gltf(v, tris, uv, image: str | None):
-    """A glTF 2.0 document and its binary buffer (float32 positions and UVs, uint32 indices)."""
+def _gltf(v, tris, uv, image: str | None, embedded: bytes | None = None):
+    """A glTF 2.0 document and its binary buffer (float32 positions and UVs, uint32 indices;
+    with ``embedded``, a PNG in the buffer as the base colour image)."""
     chunks = [v.astype("<f4").tobytes(), uv.astype("<f4").tobytes(), tris.astype("<u4").tobytes()]
+    if embedded is not None:
+        chunks.append(embedded)
     offsets = np.cumsum([0] + [len(c) for c in chunks])
     views = [
         {"buffer": 0, "byteOffset": int(o), "byteLength": len(c)}
@@ -146,11 +149,11 @@ def _gltf(v, tris, uv, image: str | None):
             {"bufferView": 2, "componentType": 5125, "count": tris.size, "type": "SCALAR"},
         ],
     }  # fmt: skip
-    if image:
+    if image or embedded is not None:
         primitive["material"] = 0
         doc["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]
         doc["textures"] = [{"source": 0}]
-        doc["images"] = [{"uri": image}]
+        doc["images"] = [{"uri": image} if image else {"bufferView": 3, "mimeType": "image/png"}]
     return doc, b"".join(chunks)
 
 
@@ -161,8 +164,8 @@ def write_gltf(path, v, tris, uv, image=None) -> None:
     path.write_text(json.dumps(doc))
 
 
-def write_glb(path, v, tris, uv, image=None) -> None:
-    doc, data = _gltf(v, tris, uv, image)
+def write_glb(path, v, tris, uv, image=None, embedded=None) -> None:
+    doc, data = _gltf(v, tris, uv, image, embedded)
     doc["buffers"] = [{"byteLength": len(data)}]
     text = json.dumps(doc).encode()
     text += b" " * (-len(text) % 4)
@@ -253,6 +256,52 @@ def test_scan_folder_with_gltf(tmp_path):
     assert scan.cleanup["duplicate_vertices"] == 1 and len(scan.vertices) == len(v) - 1
     assert len(lines) == 1 and "merged 1 duplicate vertex" in lines[0], lines
     np.testing.assert_allclose(scan.uvs[scan.uv_tris[0, 0]], [0.9, 0.1], atol=UV_TOL)
+
+
+def test_glb_with_an_embedded_base_colour_image(tmp_path):
+    """A GLB that embeds its texture (no albedo file beside it): the embedded PNG is the albedo,
+    decoded from sRGB like an albedo.png, and the scan names the GLB as its source."""
+    v, tris = grid()
+    rgb = np.random.default_rng(2).integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    png = cv2.imencode(".png", rgb[..., ::-1])[1].tobytes()
+    write_glb(tmp_path / "scan.glb", v, tris, v[:, :2], embedded=png)
+    _textures(tmp_path, albedo=None)
+    scan = load_scan(tmp_path, **QUIET)
+    assert scan.paths["albedo"] == str(tmp_path / "scan.glb")
+    np.testing.assert_allclose(scan.albedo, srgb_to_linear(rgb / 255.0), atol=1e-6)
+    # the same image as albedo.png beside a plain mesh reads the same
+    other = tmp_path / "other"
+    other.mkdir()
+    write_glb(other / "scan.glb", v, tris, v[:, :2])
+    cv2.imwrite(str(other / "albedo.png"), rgb[..., ::-1])
+    _textures(other, albedo=None)
+    np.testing.assert_array_equal(load_scan(other, **QUIET).albedo, scan.albedo)
+    # an embedded image that is not an image: one message naming the GLB (pymeshlab's reader
+    # refuses it first)
+    write_glb(tmp_path / "scan.glb", v, tris, v[:, :2], embedded=b"not a png")
+    with pytest.raises(InputError, match="cannot decode image data") as err:
+        load_scan(tmp_path, **QUIET)
+    assert err.value.path == str(tmp_path / "scan.glb")
+
+
+def test_gltf_data_uri_image_and_bad_types(tmp_path):
+    from stages.mesh.gltf import embedded_base_colour
+
+    v, tris = grid()
+    png = cv2.imencode(".png", np.zeros((4, 4, 3), np.uint8))[1].tobytes()
+    uri = "data:image/png;base64," + base64.b64encode(png).decode()
+    write_gltf(tmp_path / "a.gltf", v, tris, v[:, :2], image=uri)
+    assert embedded_base_colour(tmp_path / "a.gltf") == (png, ".png")
+    write_gltf(tmp_path / "b.gltf", v, tris, v[:, :2], image="skin.png")
+    assert embedded_base_colour(tmp_path / "b.gltf") is None  # a file of its own
+    write_gltf(tmp_path / "c.gltf", v, tris, v[:, :2])
+    assert embedded_base_colour(tmp_path / "c.gltf") is None  # no material
+    write_gltf(tmp_path / "d.gltf", v, tris, v[:, :2], image="data:image/webp;base64,AAAA")
+    with pytest.raises(InputError, match="'image/webp' \\(PNG or JPEG\\)"):
+        embedded_base_colour(tmp_path / "d.gltf")
+    (tmp_path / "e.glb").write_bytes(b"glTF" + b"\2\0\0\0" + b"\0" * 4 + b"\10\0\0\0JSON{")
+    with pytest.raises(InputError, match="ends inside a chunk"):
+        embedded_base_colour(tmp_path / "e.glb")
 
 
 def test_scan_folder_with_stl_names_the_missing_uvs(tmp_path):

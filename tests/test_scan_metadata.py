@@ -170,3 +170,56 @@ def test_albedo_colour_space_overrides_the_file_type(scan, tmp_path):
 
     np.testing.assert_allclose(decoded, srgb_to_linear(linear), atol=1e-6)
     assert not np.allclose(decoded, linear, atol=1e-3)
+
+
+# ---------------------------------------------------------------- landmark file formats
+def _landmark_files(folder, pts):
+    """The same 68 points as landmarks.json, MeshLab picked points, text and CSV."""
+    import json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "a.json").write_text(json.dumps({"convention": "ibug68", "points": pts.tolist()}))
+    rows = "".join(f'  <point x="{x!r}" y="{y!r}" z="{z!r}" name="{i}" active="1"/>\n'
+                   for i, (x, y, z) in enumerate(pts))  # fmt: skip
+    (folder / "a.pp").write_text(
+        '<!DOCTYPE PickedPoints>\n<PickedPoints>\n <DocumentData>\n  <DataFileName name="scan.ply"/>\n'
+        f" </DocumentData>\n{rows}"
+        '  <point x="9" y="9" z="9" name="off" active="0"/>\n</PickedPoints>\n'
+    )
+    (folder / "a.txt").write_text("# x y z\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in pts))
+    (folder / "a.csv").write_text("".join(f"{x!r},{y!r},{z!r}\n" for x, y, z in pts))
+    return folder
+
+
+def test_landmark_formats_read_the_same_points(tmp_path):
+    from stages.register.scan import read_landmarks
+
+    pts = np.random.default_rng(3).normal(size=(68, 3))
+    d = _landmark_files(tmp_path, pts)
+    for name in ("a.json", "a.pp", "a.txt", "a.csv"):
+        np.testing.assert_array_equal(read_landmarks(str(d / name)), pts, err_msg=name)
+    (d / "b.txt").write_text("".join(f"{x} {y} {z}\n" for x, y, z in pts[:67]))
+    with pytest.raises(InputError, match=r"b\.txt: expected 68 landmark points .*\(67, 3\)"):
+        read_landmarks(str(d / "b.txt"))
+    (d / "c.csv").write_text("1,2,x\n")
+    with pytest.raises(InputError, match=r"c\.csv: landmark rows must be 3 numbers"):
+        read_landmarks(str(d / "c.csv"))
+    (d / "d.pp").write_text("<PickedPoints><point x='1'/>")
+    with pytest.raises(InputError, match=r"d\.pp: cannot read MeshLab picked points"):
+        read_landmarks(str(d / "d.pp"))
+
+
+def test_a_scan_folder_with_meshlab_picked_points(scan, tmp_path):
+    """``landmarks.pp`` in place of ``landmarks.json`` gives the same landmarks; both at once
+    are one error naming the folder."""
+    d = _copy(scan, tmp_path)
+    pts = load_scan(d, **QUIET).landmarks
+    _landmark_files(tmp_path / "lm", pts)
+    shutil.copy(tmp_path / "lm" / "a.pp", d / "landmarks.pp")
+    with pytest.raises(InputError, match=r"landmarks\.json and landmarks\.pp: keep one") as err:
+        load_scan(d, **QUIET)
+    assert err.value.path == str(d)
+    (d / "landmarks.json").unlink()
+    back = load_scan(d, **QUIET)
+    np.testing.assert_array_equal(back.landmarks, pts)
+    assert back.paths["landmarks"] == str(d / "landmarks.pp")

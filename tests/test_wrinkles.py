@@ -20,7 +20,9 @@ from stages.simulate import DEFAULT_POSED_EXPRESSIONS, load_truth, simulate_iden
 from stages.tension import TensionParams
 from stages.wrinkles import (
     MAP_NAMES,
+    TENSION_LISTING,
     aggregate,
+    mapped_expressions,
     run_aggregate,
     run_tension_maps,
     softmax_weights,
@@ -314,6 +316,46 @@ def test_bad_registered_mesh(demo_model, tmp_path, ident):
     with pytest.raises(InputError, match="bad.npz"):
         run_tension_maps(demo_model, tmp_path / "neutral.npz", {"x": tmp_path / "bad.npz"},
                          tension_map_paths(tmp_path, ["x"], [1001]), size=32, **QUIET)  # fmt: skip
+
+
+def test_gate_flagged_expression_gets_no_map(ident, demo_model, tmp_path):
+    """Under registration.on_fail: warn a flagged expression scan is left out of the maps and
+    of the aggregation (by the listing); the others give the maps of an identity without it."""
+    tiles = demo_model.skin_tiles
+    reg = tmp_path / "registered"
+    reg.mkdir()
+    np.savez(reg / "neutral.npz", vertices=ident["verts"]["neutral"])
+    for s in SCANS:
+        flagged = s == "smile"
+        np.savez(reg / f"{s}.npz", vertices=ident["verts"][s], gate_passed=np.bool_(not flagged),
+                 gate_failed=np.asarray(["scale_ratio"] if flagged else [], dtype=str))  # fmt: skip
+    lines = []
+    listing = tmp_path / "tension_maps" / TENSION_LISTING
+    summary = run_tension_maps(
+        demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS},
+        tension_map_paths(tmp_path / "tension_maps", SCANS, tiles), size=SIZE,
+        tension_params=PARAMS.as_dict(), listing=listing, progress=lines.append,
+    )  # fmt: skip
+    kept = [s for s in SCANS if s != "smile"]
+    assert summary["expressions"] == kept and summary["excluded"] == {"smile": ["scale_ratio"]}
+    assert json.loads(listing.read_text()) == {"expressions": kept,
+                                               "excluded": {"smile": ["scale_ratio"]}}  # fmt: skip
+    assert not any((tmp_path / "tension_maps").glob("smile.*"))
+    assert any("smile left out" in ln and "scale_ratio" in ln for ln in lines)
+    assert mapped_expressions(listing, SCANS) == kept
+    assert mapped_expressions(tmp_path / "none.json", SCANS) == list(SCANS)
+    # every expression flagged: all mapped, with a warning (the pools leave the identity out)
+    for s in SCANS:
+        np.savez(reg / f"{s}.npz", vertices=ident["verts"][s], gate_passed=np.bool_(False),
+                 gate_failed=np.asarray(["pose"], dtype=str))  # fmt: skip
+    lines.clear()
+    summary = run_tension_maps(
+        demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS},
+        tension_map_paths(tmp_path / "t2", SCANS, tiles), size=SIZE, listing=tmp_path / "t2" /
+        TENSION_LISTING, progress=lines.append,
+    )  # fmt: skip
+    assert summary["expressions"] == list(SCANS) and summary["excluded"] == {}
+    assert any("every expression registration failed" in ln for ln in lines)
 
 
 def test_uv_sampler_matches_atlas_rasterisation(demo_model):

@@ -13,7 +13,11 @@ compares. Two ways in:
   ``clean_displacement.<tile>.exr``, made by an artist from ``results/textures/<id>/neutral/``
   after a first run; they are checked and used as they are.
 
-Without either, the baked neutral is used unrepaired (the fine mask is then empty).
+* **Automatic.** Without either (a library as a lab delivers it), the artefacts are found in
+  the baked neutral itself (:func:`~stages.clean.auto.auto_artefact_region`: texels far from
+  the local median, in albedo or displacement) and filled the same way; ``clean.auto_mask:
+  null`` switches this off, and the baked neutral is then used unrepaired (the fine mask is
+  empty).
 
 The fill is the harmonic interpolant of the texels around each marked region
 (:func:`~stages.clean.core.inpaint_region`), so a repaired texel takes the smooth skin around
@@ -31,6 +35,7 @@ from stages.errors import InputError
 from stages.imageio import BackgroundWriter, image_info, read_image, write_preview_png
 from stages.io import write_text
 
+from .auto import AutoMaskParams, auto_artefact_region, keep_mask
 from .core import inpaint_region
 from .run import _overlay, _small, read_mask, tile_paths
 
@@ -96,6 +101,8 @@ def run_repair_neutral(
     override_albedo=None,
     override_displacement=None,
     preview_size: int = 512,
+    auto_mask: dict | None = None,
+    model=None,
     progress=print,
 ) -> dict:
     """Write an identity's clean neutral textures, per tile.
@@ -108,12 +115,19 @@ def run_repair_neutral(
     out_albedo, out_displacement : tile -> path spec
         ``results/textures_clean/<id>/neutral/{albedo,displacement}.<tile>.exr``.
     out_report : path
-        JSON: the source (``edit layer``, ``override`` or ``none``) and repaired texels per tile.
+        JSON: the source (``edit layer``, ``override``, ``automatic`` or ``none``) and repaired
+        texels per tile.
     preview_png : path, optional
         Rows per tile: baked | repaired region in red | clean.
     override_albedo, override_displacement : tile -> path spec, optional
         An artist-clean neutral supplied with the library; used instead of the repair.
     preview_size : int
+    auto_mask : dict, optional
+        :class:`~stages.clean.auto.AutoMaskParams` keys: when the edit layer marks nothing in
+        any tile and there is no override, the artefacts are found automatically. ``None``
+        (the default here) leaves such a neutral unrepaired.
+    model : FaceModel or path, optional
+        The face model, whose ``keep_regions`` the automatic mask leaves alone.
     progress : callable
 
     Returns
@@ -136,6 +150,15 @@ def run_repair_neutral(
         over_d = tile_paths(override_displacement, "clean displacement override", tiles)
     size = image_info(ba[tiles[0]])[0]
     report = {"source": None, "tiles": {}}
+    auto = None
+    if over_a is None and auto_mask is not None:
+        marked = any(edit_region(read_mask(ed[t], size)).any() for t in tiles)
+        auto = None if marked else AutoMaskParams.from_dict(auto_mask)
+    keep = {}
+    if auto is not None and model is not None:
+        from stages.facemodel import FaceModel, load
+
+        keep = keep_mask(model if isinstance(model, FaceModel) else load(model), size, auto)
     rows = []
     with BackgroundWriter(pending=1) as writer:
         for t in tiles:
@@ -147,6 +170,11 @@ def run_repair_neutral(
                 clean_d = read_image(over_d[t], channels=1, size=size)[..., 0]
                 region = np.zeros((size, size), bool)
                 report["source"] = "override"
+            elif auto is not None:
+                cov = read_mask(cv[t], size) > 0.5
+                region = auto_artefact_region(raw_a, raw_d, cov, auto, keep.get(int(t)))
+                clean_a, clean_d = repair_tile(raw_a, raw_d, region)
+                report["source"] = "automatic"
             else:
                 cov = read_mask(cv[t], size) > 0.5
                 region = edit_region(read_mask(ed[t], size), cov)
@@ -172,8 +200,9 @@ def run_repair_neutral(
             del raw_a, raw_d, clean_a, clean_d
     if report["source"] == "none":
         progress(
-            "clean neutral: no edit layer marks and no clean_albedo/clean_displacement override; "
-            "the baked neutral is used unrepaired (the fine mask will be empty)"
+            "clean neutral: no edit layer marks, no clean_albedo/clean_displacement override and "
+            "clean.auto_mask off; the baked neutral is used unrepaired (the fine mask will be "
+            "empty)"
         )
     if preview_png is not None:
         write_preview_png(preview_png, np.concatenate(rows, 0))

@@ -89,7 +89,8 @@ def plan_test_sets(
     test_items : list of str
         The held-out scatter items (``"3-of-3"``).
     simulated : bool
-        Whether the scan library is simulated (``real_analog: demo`` needs it).
+        Whether the scan library holds simulated identities with expression scans
+        (``real_analog: demo`` needs them).
 
     Returns
     -------

@@ -317,7 +317,7 @@ def _judge_landmarks(m: dict, g: dict) -> list[tuple[str, str]]:
         "landmarks in another label order, mirrored, or of another scan"
     )
     return [
-        ("landmark_residual", f"landmarks.json lies {shown} of the face diagonal (RMS) from the "
+        ("landmark_residual", f"the landmarks lie {shown} of the face diagonal (RMS) from the "
          f"{what} landmarks after a landmarks-only similarity, above registration.gate.{key} "
          f"{bound:.3g}%: {found}")
     ]  # fmt: skip

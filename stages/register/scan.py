@@ -3,9 +3,12 @@
 Layout: ``<scan_dir>/scan.obj`` (or ``scan.ply``, ``scan.glb``, ``scan.gltf``; ``scan.off`` and
 ``scan.stl`` are read but carry no UVs; :mod:`stages.mesh.meshlab`), ``albedo.<ext>`` (RGB: EXR
 or float TIFF as linear values; 8- or 16-bit PNG, JPEG or TIFF as sRGB, decoded to linear on
-reading; without one, the texture image the mesh's material names),
+reading; without one, the base colour image a glTF or GLB mesh embeds, else the texture image
+the mesh's material names),
 ``displacement.<ext>`` (one channel, model units along the normal, + outward) and an optional
-``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame,
+``landmarks.json`` ``{"convention": "ibug68", "points": [[x, y, z], ...68]}`` in the scan frame
+(or ``landmarks.pp``, MeshLab's picked points, or ``landmarks.txt`` / ``.csv``, one point per
+line: :func:`read_landmarks`),
 an optional ``edit_mask.<ext>`` in the scan's atlas (the artist's edit layer: texels to
 repair, any nonzero first channel; usually only beside the neutral scan), and an optional
 ``scan.json`` (:mod:`stages.register.metadata`: units, axes, colour spaces, the displacement's
@@ -19,12 +22,14 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from stages.errors import InputError
 from stages.imageio import is_display_encoded, read_image
+from stages.mesh.gltf import embedded_base_colour
 from stages.mesh.meshlab import (
     NO_UV_EXTENSIONS,
     SCAN_MESH_EXTENSIONS,
@@ -127,13 +132,36 @@ def find_file(folder: str, stem: str, extensions=TEXTURE_EXTENSIONS) -> str:
     )
 
 
-def read_landmarks(path: str) -> np.ndarray:
-    """Read ``landmarks.json``: 68 finite 3D points (iBUG convention).
+#: Landmark files a scan folder may hold, in the order they are looked for.
+LANDMARK_NAMES = ("landmarks.json", "landmarks.pp", "landmarks.txt", "landmarks.csv")
 
-    Returns
-    -------
-    (68, 3) float64
-    """
+
+def _landmark_points(path: str) -> list:
+    """The points of a landmark file, by its format (see :func:`read_landmarks`)."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".pp":
+        import xml.etree.ElementTree as ET
+
+        try:
+            root = ET.parse(path).getroot()
+        except (OSError, ET.ParseError) as exc:
+            raise InputError(f"cannot read MeshLab picked points ({exc})", path) from exc
+        points = [p for p in root.iter("point") if p.get("active", "1") != "0"]
+        try:
+            return [[float(p.get(k)) for k in ("x", "y", "z")] for p in points]
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"a picked point lacks a numeric x, y or z ({exc})", path) from None
+    if ext in (".txt", ".csv"):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                rows = [ln.replace(",", " ").split() for ln in fh]
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read the landmark file ({exc})", path) from exc
+        rows = [r for r in rows if r and not r[0].startswith("#")]
+        try:
+            return [[float(x) for x in r] for r in rows]
+        except ValueError as exc:
+            raise InputError(f"landmark rows must be 3 numbers each ({exc})", path) from None
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
@@ -144,8 +172,24 @@ def read_landmarks(path: str) -> np.ndarray:
     conv = data.get("convention", "ibug68")
     if conv != "ibug68":
         raise InputError(f'landmark convention {conv!r} is not supported (only "ibug68")', path)
+    return data["points"]
+
+
+def read_landmarks(path: str) -> np.ndarray:
+    """Read a scan's 68 finite 3D landmarks (iBUG-68 order), in the scan frame.
+
+    Formats, by extension: ``landmarks.json`` (``{"convention": "ibug68", "points": [[x, y, z],
+    ...]}``), ``landmarks.pp`` (MeshLab's PickedPoints XML: the active ``<point x= y= z=>``
+    entries in file order) and ``landmarks.txt`` / ``landmarks.csv`` (one point per line, three
+    numbers separated by spaces or commas; ``#`` starts a comment line).
+
+    Returns
+    -------
+    (68, 3) float64
+    """
+    pts = _landmark_points(path)
     try:
-        pts = np.asarray(data["points"], dtype=np.float64)
+        pts = np.asarray(pts, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"landmark points are not numeric ({exc})", path) from exc
     if pts.ndim != 2 or pts.shape != (68, 3):
@@ -246,6 +290,31 @@ def _albedo_path(scan_dir: str, mesh_path: str, texture: str | None) -> str:
     return find_file(scan_dir, "albedo")
 
 
+def _read_albedo(scan_dir: str, mesh_path: str, texture: str | None) -> tuple:
+    """``(albedo image, the file it came from, whether it is display-encoded)``.
+
+    ``albedo.<ext>`` of the folder; else the base colour image a glTF/GLB mesh embeds; else the
+    texture file the mesh's material names.
+    """
+    has_file = any(os.path.exists(os.path.join(scan_dir, "albedo" + e)) for e in TEXTURE_EXTENSIONS)
+    if not has_file and mesh_path.endswith((".glb", ".gltf")):
+        embedded = embedded_base_colour(mesh_path)
+        if embedded is not None:
+            data, ext = embedded
+            with tempfile.TemporaryDirectory(prefix="albedo-") as tmp:
+                path = os.path.join(tmp, "albedo" + ext)
+                with open(path, "wb") as fh:
+                    fh.write(data)
+                try:
+                    img = _read_texture(path, "albedo", (3, 4))
+                except InputError as exc:
+                    detail = str(exc).split(": ", 1)[-1]
+                    raise InputError(f"embedded base colour image: {detail}", mesh_path) from None
+            return img, mesh_path, True  # PNG or JPEG: 8-bit sRGB
+    path = _albedo_path(scan_dir, mesh_path, texture)
+    return _read_texture(path, "albedo", (3, 4)), path, is_display_encoded(path)
+
+
 def load_scan(scan_dir, check_manifold: bool = True, progress=print) -> Scan:
     """Read and validate a scan folder.
 
@@ -275,18 +344,20 @@ def load_scan(scan_dir, check_manifold: bool = True, progress=print) -> Scan:
     mesh_path = _find_mesh(scan_dir)
     meta = read_metadata(scan_dir)
     v, tris, uvs, uv_tris, texture, cleanup = _read_geometry(mesh_path, check_manifold, progress)
-    albedo_path = _albedo_path(scan_dir, mesh_path, texture)
+    albedo, albedo_path, display = _read_albedo(scan_dir, mesh_path, texture)
     disp_path = find_file(scan_dir, "displacement")
-    albedo = _read_texture(albedo_path, "albedo", (3, 4))[..., :3]
     # photographs' 8-bit colour is sRGB-encoded (scan.json may say otherwise)
-    albedo = meta.decode_albedo(albedo, is_display_encoded(albedo_path))
+    albedo = meta.decode_albedo(albedo[..., :3], display)
     disp = meta.decode_displacement(_read_texture(disp_path, "displacement", (1,))[..., 0])
     paths = {"mesh": mesh_path, "albedo": albedo_path, "displacement": disp_path}
     if meta.path is not None:
         paths["metadata"] = meta.path
     landmarks = None
-    lm_path = os.path.join(scan_dir, "landmarks.json")
-    if os.path.exists(lm_path):
+    found = [n for n in LANDMARK_NAMES if os.path.exists(os.path.join(scan_dir, n))]
+    if len(found) > 1:
+        raise InputError(f"the scan folder holds {' and '.join(found)}: keep one", scan_dir)
+    if found:
+        lm_path = os.path.join(scan_dir, found[0])
         landmarks = read_landmarks(lm_path)
         paths["landmarks"] = lm_path
     turn = meta.rotation()

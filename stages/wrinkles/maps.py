@@ -19,7 +19,14 @@ from stages.facemodel.surface import skin_triangles
 from stages.tension import TensionParams, tension, weights
 from stages.uvraster import barycentric_lookup
 
-__all__ = ["UVSampler", "iter_tension_maps", "tension_maps", "vertex_weights", "load_registered"]
+__all__ = [
+    "UVSampler",
+    "iter_tension_maps",
+    "tension_maps",
+    "vertex_weights",
+    "load_registered",
+    "gate_flag",
+]
 
 
 def load_registered(path, n_vertices: int) -> np.ndarray:
@@ -60,6 +67,21 @@ def load_registered(path, n_vertices: int) -> np.ndarray:
     if not np.isfinite(v).all():
         raise InputError(f"{int((~np.isfinite(v)).any(1).sum())} vertices are NaN/inf", path)
     return v
+
+
+def gate_flag(path) -> list:
+    """The quality-gate checks a registration failed (``[]`` when it passed).
+
+    A registration written under ``registration.on_fail: warn`` despite a failed gate carries
+    ``gate_passed`` false and the failed checks' names in its npz; one without the keys passed.
+    """
+    try:
+        with np.load(os.fspath(path)) as data:
+            if "gate_passed" not in data or bool(data["gate_passed"]):
+                return []
+            return [str(c) for c in data["gate_failed"]] if "gate_failed" in data else ["gate"]
+    except Exception as exc:  # zipfile / OS errors: one message naming the file
+        raise InputError(f"not a readable .npz file ({exc})", path) from exc
 
 
 def vertex_weights(model, neutral_vertices, expr_vertices, params: TensionParams):

@@ -26,7 +26,7 @@ from stages.report.panels import colour_bar, grid, panel
 from stages.tension import TensionParams
 
 from .aggregate import DEFAULT_BLOCK_ROWS, aggregate_rows, check_temperature
-from .maps import iter_tension_maps, load_registered, vertex_weights
+from .maps import gate_flag, iter_tension_maps, load_registered, vertex_weights
 from .rows import ImageStack, image_header
 
 __all__ = [
@@ -36,8 +36,12 @@ __all__ = [
     "wrinkle_map_paths",
     "run_tension_maps",
     "run_aggregate",
+    "mapped_expressions",
+    "TENSION_LISTING",
 ]
 
+#: The tension-map folder's listing of the expressions mapped and those the gate left out.
+TENSION_LISTING = "expressions.json"
 #: Channels per texture kind.
 CHANNELS = {"albedo": 3, "displacement": 1}
 #: The aggregation formula, recorded in every manifest.
@@ -77,9 +81,15 @@ def run_tension_maps(
     size: int | None = None,
     reference_texture=None,
     pad: int = 4,
+    listing=None,
     progress=print,
 ) -> dict:
     """Write the compression/expansion maps of every expression of one identity.
+
+    An expression registration that the quality gate flagged (``registration.on_fail: warn``)
+    gets no map: it is left out, with a warning, and the listing names it. When every one is
+    flagged they are all mapped, with a warning: the identity is then left out of grafting and
+    rendering instead (:func:`stages.pool.gate_flags`).
 
     Parameters
     ----------
@@ -100,11 +110,20 @@ def run_tension_maps(
         A texture of the identity (e.g. its clean neutral albedo) whose size the maps take.
     pad : int
         Rings of island padding.
+    listing : path, optional
+        A JSON of the expressions mapped (``expressions``) and those left out (``excluded``:
+        ``{expression: [failed checks]}``), which the aggregation reads
+        (:func:`mapped_expressions`).
     progress : callable
 
     Returns
     -------
-    dict with ``expressions``, ``tiles``, ``size``, per-expression max weights.
+    dict with ``expressions``, ``tiles``, ``size``, ``excluded``, per-expression max weights.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable input (named).
     """
     progress = _progress(progress)
     model = _model(model)
@@ -119,8 +138,21 @@ def run_tension_maps(
     if not expression_meshes:
         raise InputError("no expression meshes given for the tension maps")
     neutral = load_registered(neutral_mesh, model.n_vertices)
+    excluded = {e: f for e, p in expression_meshes.items() if (f := gate_flag(p))}
+    if len(excluded) == len(expression_meshes):
+        # nothing would be left: map them all; the render pool and the graft candidates leave
+        # the identity out (stages.pool.gate_flags), so these maps reach no render or graft
+        progress(f"warning: every expression registration failed the quality gate "
+                 f"({', '.join(excluded)}): mapped all of them; the identity is left out of "
+                 "grafting and rendering")  # fmt: skip
+        excluded = {}
+    for e, failed in excluded.items():
+        progress(f"warning: {e} left out: its registration failed the quality gate "
+                 f"({', '.join(failed)})")  # fmt: skip
     exprs = {
-        e: load_registered(p, model.n_vertices) for e, p in expression_meshes.items()
+        e: load_registered(p, model.n_vertices)
+        for e, p in expression_meshes.items()
+        if e not in excluded
     }  # a few dozen meshes at most
     for e in exprs:
         missing = [t for t in model.skin_tiles if t not in outputs.get(e, {})]
@@ -130,9 +162,13 @@ def run_tension_maps(
         vertex_weights(model, neutral, {e: exprs[e] for e in list(exprs)[:1]}, params)
     except ValueError as exc:  # e.g. zero-length edges in the registered neutral
         raise InputError(str(exc), neutral_mesh) from exc
-    summary = {"expressions": list(exprs), "tiles": list(model.skin_tiles), "size": int(size)}
+    summary = {"expressions": list(exprs), "tiles": list(model.skin_tiles), "size": int(size),
+               "excluded": excluded}  # fmt: skip
     summary.update({e: {"max_compression": 0.0, "max_expansion": 0.0} for e in exprs})
     with staged_writes() as stage:
+        if listing is not None:
+            doc = {"expressions": list(exprs), "excluded": excluded}
+            write_text(stage(listing), json.dumps(doc, indent=1, sort_keys=True) + "\n")
         for e, t, img in iter_tension_maps(model, neutral, exprs, params, int(size), pad=pad):
             # one map held at a time
             write_image(stage(outputs[e][t]), img, channels=("compression", "expansion"))
@@ -146,6 +182,25 @@ def run_tension_maps(
         )
     progress(f"wrote tension maps of {len(exprs)} expressions at {size} px")
     return summary
+
+
+def mapped_expressions(listing, expressions) -> list:
+    """The expressions of ``expressions`` that :func:`run_tension_maps` mapped, by its
+    ``listing`` (all of them when there is no listing).
+
+    Raises
+    ------
+    InputError
+        The listing cannot be read.
+    """
+    if not os.path.exists(listing):
+        return list(expressions)
+    try:
+        with open(listing) as fh:
+            mapped = set(json.load(fh)["expressions"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"cannot read the tension-map listing ({exc})", listing) from None
+    return [e for e in expressions if e in mapped]
 
 
 # ------------------------------------------------------------------ previews

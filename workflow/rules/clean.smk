@@ -97,8 +97,9 @@ rule clean_textures:
 
 
 rule repair_neutral:
-    """The clean neutral: the baked neutral with the artist's edit layer inpainted, or a supplied clean neutral (results/textures_clean/{identity}/neutral/)."""
+    """The clean neutral: the baked neutral with the artist's edit layer (or, without one, the automatic artefact mask) inpainted, or a supplied clean neutral (results/textures_clean/{identity}/neutral/)."""
     input:
+        model="results/model/face_model.npz",
         albedo=per_tile("results/textures/{identity}/neutral/albedo.{tile}.exr"),
         displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
         edit=per_tile("results/textures/{identity}/neutral/edit.{tile}.png"),
@@ -124,5 +125,6 @@ rule repair_neutral:
         runtime=runtime_request(5, 0.5),
     params:
         code=code_hash("repair_neutral"),
+        auto_mask=config["clean"]["auto_mask"],
     script:
         "../scripts/repair_neutral.py"

@@ -10,7 +10,7 @@ from snakemake.utils import validate
 
 sys.path.insert(0, workflow.basedir)
 
-from stages import layout  # noqa: E402
+from stages import layout, resources  # noqa: E402
 from stages.closure import closure_digest, import_closure  # noqa: E402
 from stages.config import (  # noqa: E402
     check_config,
@@ -18,6 +18,7 @@ from stages.config import (  # noqa: E402
     identity_table,
     model_expression_names,
     posed_expressions,
+    scan_sources,
     schema_error,
     showcase_settings,
     skin_tiles,
@@ -102,8 +103,11 @@ def atlas_outputs():
 IDENTITY_TABLE = identity_table(config)
 IDENTITIES = [row["identity"] for row in IDENTITY_TABLE]
 IDENTITY = {row["identity"]: row for row in IDENTITY_TABLE}
-SIMULATED = config["scans"]["source"] == "demo"
+#: The simulated identities (scans.source holds "demo"): their scans are made by simulate_scans.
+SIMULATED_IDENTITIES = [row["identity"] for row in IDENTITY_TABLE if row["simulated"]]
+SIMULATED = bool(SIMULATED_IDENTITIES)
 POSED = posed_expressions(config) if SIMULATED else {}
+SCAN_SOURCES = scan_sources(config)
 
 
 def identity_index(wildcards):
@@ -117,25 +121,25 @@ def identity_posed(wildcards):
 
 
 TILES = skin_tiles(config)
-SCAN_ROOT = "results/scans" if SIMULATED else config["scans"]["source"]
 TEXTURE_SIZE = config["scans"]["texture_size"]
 EXPRESSION_IDENTITIES = [row["identity"] for row in IDENTITY_TABLE if row["expressions"]]
 if not EXPRESSION_IDENTITIES and workflow.is_main_process:
     logger.warning(
-        f"no identity of the scan library ({SCAN_ROOT}) has expression scans: there are no "
-        "wrinkle maps to make or graft, so all stops after the registrations and the clean "
-        "neutrals (no renders, no evaluation); add expression scan folders (smile/, blink/, "
-        "...) beside neutral/ to at least one identity"
+        f"no identity of the scan library ({', '.join(SCAN_SOURCES)}) has expression scans: "
+        "there are no wrinkle maps to make or graft, so all stops after the registrations and "
+        "the clean neutrals (no renders, no evaluation); add expression scan folders (smile/, "
+        "blink/, ...) beside neutral/ to at least one identity, or graft from another library: "
+        "scans.source: [demo, <this folder>]"
     )
 
 
 def scan_files(identity, scan):
     """Input files of one scan: the simulated identity folder, or the real scan's files."""
-    if SIMULATED:
+    if IDENTITY[identity]["simulated"]:
         return [f"results/scans/{identity}"]
-    folder = os.path.join(SCAN_ROOT, identity, scan)
+    folder = os.path.join(IDENTITY[identity]["root"], identity, scan)
     names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
-    wanted = ("scan.", "albedo.", "displacement.", "landmarks.json", "edit_mask.")
+    wanted = ("scan.", "albedo.", "displacement.", "landmarks.", "edit_mask.")
     return [os.path.join(folder, n) for n in names if n.startswith(wanted)]
 
 
@@ -144,7 +148,9 @@ def scan_input(wildcards):
 
 
 def scan_dir(wildcards):
-    return os.path.join(SCAN_ROOT, wildcards.identity, wildcards.expression)
+    return os.path.join(
+        IDENTITY[wildcards.identity]["root"], wildcards.identity, wildcards.expression
+    )
 
 
 def neutral_registration(wildcards):
@@ -183,9 +189,10 @@ def neutral_override(kind):
     """
 
     def inputs(wildcards):
-        if SIMULATED:
+        row = IDENTITY[wildcards.identity]
+        if row["simulated"]:
             return []
-        folder = os.path.join(SCAN_ROOT, wildcards.identity, "neutral")
+        folder = os.path.join(row["root"], wildcards.identity, "neutral")
         files = {
             k: [os.path.join(folder, f"clean_{k}.{tile}.exr") for tile in TILES]
             for k in ("albedo", "displacement")
@@ -259,6 +266,22 @@ def candidate_neutrals(wildcards):
     return [p for i in EXPRESSION_IDENTITIES for p in clean_neutral_files(i, "albedo")]
 
 
+GRAFT_CANDIDATES = layout.GRAFT_CANDIDATES
+
+
+def registration_reports(identities):
+    """``{identity: [its neutral's report, its expression scans' reports...]}``: the quality
+    gate's verdicts that decide who enters the graft candidates and the render pool."""
+    return {
+        i: [f"results/registered/{i}/{s}.json" for s in ("neutral", *IDENTITY[i]["expressions"])]
+        for i in identities
+    }
+
+
+def report_files(identities):
+    return [p for paths in registration_reports(identities).values() for p in paths]
+
+
 def graft_source(wildcards):
     """The source identity chosen by the select_graft_source checkpoint."""
     import json
@@ -287,11 +310,6 @@ def cleaned_paths(wildcards):
         }
         for kind in layout.TEXTURE_KINDS
     }
-
-
-def candidate_albedo_paths(wildcards):
-    """``{candidate: {tile: path}}``: the clean neutral albedos of the graft candidates."""
-    return {c: dict(zip(TILES, clean_neutral_files(c, "albedo"))) for c in EXPRESSION_IDENTITIES}
 
 
 def wrinkle_outputs():
@@ -336,9 +354,7 @@ def render_outputs():
 
 
 def scan_outputs():
-    if not SIMULATED:
-        return []
-    return expand("results/scans/{identity}", identity=IDENTITIES)
+    return expand("results/scans/{identity}", identity=SIMULATED_IDENTITIES)
 
 
 def current_job(wildcards):
@@ -396,9 +412,7 @@ def all_outputs():
 # of one map (all skin tiles) where a stage holds whole textures, times the attempt (twice on the
 # first retry), so a job that SLURM killed for memory or time asks for more the next time.
 MEGATEXELS = TEXTURE_SIZE**2 * len(TILES) / 2**20
-#: Snakemake itself inside a cluster job: the sbatch wrapper and the job step each run a
-#: Snakemake process (about 430 MB resident each, by sacct's MaxRSS on the test cluster).
-SNAKEMAKE_JOB_MB = 1000
+SNAKEMAKE_JOB_MB = resources.SNAKEMAKE_JOB_MB
 
 
 def mem_request(base_mb, per_megatexel_mb=0):
@@ -407,6 +421,27 @@ def mem_request(base_mb, per_megatexel_mb=0):
 
     def mem_mb(wildcards, attempt):
         return int(SNAKEMAKE_JOB_MB + (base_mb + per_megatexel_mb * MEGATEXELS) * attempt)
+
+    return mem_mb
+
+
+def register_mem(wildcards, attempt):
+    """Resource function of a registration: its base, the baked maps and the scan's own images
+    (their headers, read when the job is scheduled; a simulated scan not yet written counts
+    the simulator's scan texture size), times the attempt (stages.resources)."""
+    ratio = config["scans"]["scan_texel_ratio"]
+    simulated = IDENTITY[wildcards.identity]["simulated"]
+    fallback = resources.simulated_scan_px(TEXTURE_SIZE, ratio) if simulated else 0
+    mp = resources.scan_megapixels(scan_dir(wildcards), fallback)
+    return int(SNAKEMAKE_JOB_MB + resources.register_mem_mb(MEGATEXELS, mp) * attempt)
+
+
+def render_mem(resolution):
+    """Resource function of a render job: its base, the textures and the render buffers of
+    ``resolution`` squared pixels, times the attempt (stages.resources)."""
+
+    def mem_mb(wildcards, attempt):
+        return int(SNAKEMAKE_JOB_MB + resources.render_mem_mb(MEGATEXELS, resolution) * attempt)
 
     return mem_mb
 

@@ -12,7 +12,7 @@ rule render_analog:
     """The real-analog test set: renders of the simulated scans' true meshes, with true lid polylines (results/analog/real_analog/)."""
     input:
         model="results/model/face_model.npz",
-        scans=expand("results/scans/{identity}", identity=EXPRESSION_IDENTITIES),
+        scans=expand("results/scans/{identity}", identity=ANALOG_IDENTITIES),
     output:
         # one folder: a test set in the shards' layout, read as a whole
         directory(ANALOG_DIR),
@@ -29,7 +29,7 @@ rule render_analog:
         tmpdir=job_tmpdir("render_analog"),
     params:
         code=code_hash("render_analog"),
-        identities=EXPRESSION_IDENTITIES,
+        identities=ANALOG_IDENTITIES,
         views=EVAL["analog_views"],
         other_views=EVAL["analog_other_views"],
         seed=config["seed"],

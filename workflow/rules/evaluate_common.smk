@@ -26,7 +26,11 @@ def _evaluation_plan():
 EVAL_ENABLED, EVAL_SKIP, TRAIN_ITEMS, TEST_ITEMS = _evaluation_plan()
 if not EVAL_ENABLED:
     print(f"evaluation skipped: {EVAL_SKIP}", file=sys.stderr)
-TEST_SETS, SKIPPED_SETS = plan_test_sets(EVAL["sets"], VARIANTS, TEST_ITEMS, SIMULATED)
+#: The real-analog set renders the simulated identities with expression scans (their truth).
+ANALOG_IDENTITIES = [i for i in EXPRESSION_IDENTITIES if IDENTITY[i]["simulated"]]
+TEST_SETS, SKIPPED_SETS = plan_test_sets(
+    EVAL["sets"], VARIANTS, TEST_ITEMS, bool(ANALOG_IDENTITIES)
+)
 #: The test set of the report's headline CED: the real-analog set, else the first one.
 HEADLINE_SET = "real_analog" if "real_analog" in TEST_SETS else next(iter(TEST_SETS), None)
 EVAL_MODELS = list(VARIANTS)

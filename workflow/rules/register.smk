@@ -22,7 +22,7 @@ rule register_scan:
         "../../environment.yml"
     threads: 1
     resources:
-        mem_mb=mem_request(1200, 250),
+        mem_mb=register_mem,
         runtime=runtime_request(15, 2),
     params:
         code=code_hash("register_scan"),

@@ -17,7 +17,7 @@ rule render_shard:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=mem_request(2000, 100),
+        mem_mb=render_mem(config["render"]["resolution"]),
         runtime=runtime_request(RENDER_MINUTES),
         tmpdir=job_tmpdir("render_shard"),
     params:
@@ -50,7 +50,7 @@ rule render_showcase:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=mem_request(2000, 100),
+        mem_mb=render_mem(config["showcase"]["size"]),
         runtime=runtime_request(15),
         tmpdir=job_tmpdir("render_showcase"),
     params:

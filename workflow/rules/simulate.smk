@@ -10,6 +10,8 @@ rule simulate_scans:
         "logs/simulate_scans/{identity}.log",
     benchmark:
         "benchmarks/simulate_scans/{identity}.tsv"
+    wildcard_constraints:
+        identity=one_of(SIMULATED_IDENTITIES),
     conda:
         "../../environment.yml"
     threads: 1

@@ -74,7 +74,7 @@ checkpoint select_graft_source:
     """Chooses the identity with wrinkle maps whose clean neutral albedo is nearest, for an identity without expression scans (results/graft/{identity}.json)."""
     input:
         target=clean_neutral("albedo"),
-        candidates=candidate_neutrals,
+        candidates=GRAFT_CANDIDATES,
         coarse=per_tile("results/masks/coarse.{tile}.png"),
     output:
         "results/graft/{identity}.json",
@@ -84,8 +84,6 @@ checkpoint select_graft_source:
         "benchmarks/select_graft_source/{identity}.tsv"
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
-    group:
-        "graft_select"
     conda:
         "../../environment.yml"
     threads: 1
@@ -95,7 +93,6 @@ checkpoint select_graft_source:
     params:
         code=code_hash("select_graft_source"),
         target_albedo=clean_albedo_paths,
-        candidates=candidate_albedo_paths,
         tiles=TILES,
         k=config["graft"]["k"],
         seed=config["seed"],
@@ -120,8 +117,6 @@ rule graft_wrinkles:
         "benchmarks/graft_wrinkles/{identity}.tsv"
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
-    group:
-        "graft"
     conda:
         "../../environment.yml"
     threads: 1

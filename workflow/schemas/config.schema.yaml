@@ -109,23 +109,34 @@ properties:
       plus a truth/ folder per identity that the pipeline never reads); a path reads real scans
       laid out as <path>/<identity>/<expression>/scan.{obj,ply} with albedo.* and
       displacement.* beside it and <path>/<identity>/neutral/clean_albedo.*, clean_displacement.*.
+      A list combines libraries (the simulated one and folders); identity names must be
+      unique across them.
     additionalProperties: false
     default: {}
     properties:
       source:
-        type: string
+        oneOf:
+          - type: string
+            minLength: 1
+          - type: array
+            items: {type: string, minLength: 1}
+            minItems: 1
+            uniqueItems: true
         default: demo
-        description: "'demo' for the simulator, or the folder of a real scan library."
+        description: "'demo' for the simulator, or the folder of a real scan library, or a list of them (mixed libraries: identities from each, names unique across all)."
       identities:
         type: integer
         minimum: 1
-        maximum: 100000
+        maximum: 5000
         default: 6
-        description: Number of simulated identities (the paper had 208).
+        description: >
+          Number of simulated identities (the paper had 208). At most 5000: a dry run of that
+          many plans about 52,000 jobs in six minutes and 2 GB on a 2-core machine, and grows
+          faster than linearly beyond (docs/performance.md).
       expression_identities:
         type: integer
         minimum: 0
-        maximum: 100000
+        maximum: 5000
         default: 3
         description: >
           How many of them have posed-expression scans (the first ones; the paper had 52).
@@ -238,7 +249,10 @@ properties:
           What a registration that fails the quality gate (registration.gate) does: refuse (the
           job fails with one message naming the scan file and the failed checks, and writes no
           output) or warn (the outputs are written and the report's "gate" entry and the npz's
-          gate_passed flag mark the scan). A non-finite pose is refused either way.
+          gate_passed flag mark the scan; a flagged expression scan is left out of its
+          identity's wrinkle maps, and an identity whose neutral or every expression scan is
+          flagged is left out of grafting and rendering). A non-finite pose is refused either
+          way.
       gate:
         type: object
         default: {}
@@ -299,6 +313,22 @@ properties:
           dilation_px: {type: integer, minimum: 0, default: 0, description: "Safety margin grown around the fine mask (it can swallow wrinkles next to artefacts)."}
           feather_px: {type: number, minimum: 0, default: 2.0, description: "Width in texels of the soft blend outside replaced texels when cleaning."}
           fill: {type: string, enum: [transfer, neutral], default: transfer, description: "What an expression keeps at fine-mask texels: transfer (the clean neutral plus the expression's change inpainted from the texels around, so a fold under a hair strand stays whole) or neutral (the clean neutral as it is)."}
+      auto_mask:
+        type: ["object", "null"]
+        default: {}
+        additionalProperties: false
+        description: >
+          The automatic artefact mask (stages.clean.auto) that repairs a baked neutral no
+          artist has marked (no edit layer marks, no clean neutral override): texels far from
+          the local median of the texels around them, in albedo or displacement, are filled
+          like an edit layer's. null leaves such a neutral unrepaired.
+        properties:
+          window_frac: {type: number, exclusiveMinimum: 0, maximum: 0.5, default: 0.037, description: "Side of the local-median window over the tile side (odd, at least 3 texels; 19 at 512 px): wider than any artefact."}
+          albedo_levels: {type: number, exclusiveMinimum: 0, maximum: 255, default: 25.0, description: "An albedo texel is an artefact when a channel lies this many sRGB levels (0-255) from the local median."}
+          displacement_sigmas: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 6.0, description: "A displacement texel is an artefact when it lies this many robust standard deviations (1.4826 x MAD over the tile) from the local median."}
+          grow_px: {type: integer, minimum: 0, maximum: 64, default: 0, description: "Texels grown around the outliers (a baked artefact's border is partly artefact)."}
+          keep_regions: {type: array, items: {type: string, enum: [face, hockey, neck, eyes, lips, brows, skin]}, default: [brows, eyes, lips], description: "Face-model regions never marked: the face's own sharp features (eyebrow hair, the lid and lip lines), which an artist leaves."}
+          keep_margin_px: {type: integer, minimum: 0, maximum: 64, default: 2, description: "Texels the kept regions are grown by."}
   wrinkles:
     type: object
     description: >

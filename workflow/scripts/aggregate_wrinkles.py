@@ -6,14 +6,22 @@ import sys
 sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
 
 from stages.logs import stage_run  # noqa: E402
-from stages.wrinkles import run_aggregate, tension_map_paths, wrinkle_map_paths  # noqa: E402
+from stages.wrinkles import (  # noqa: E402
+    TENSION_LISTING,
+    mapped_expressions,
+    run_aggregate,
+    tension_map_paths,
+    wrinkle_map_paths,
+)
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
     identity = sm.wildcards.identity
-    expressions = list(sm.params.expressions)
+    # an expression the quality gate flagged (registration.on_fail: warn) has no tension map
+    listing = os.path.join(sm.input.tension_maps, TENSION_LISTING)
+    expressions = mapped_expressions(listing, sm.params.expressions)
     tiles = sorted(sm.params.clean_albedo)
-    cleaned = sm.params.cleaned
+    cleaned = {k: {e: sm.params.cleaned[k][e] for e in expressions} for k in sm.params.cleaned}
     wr = sm.params.wrinkles
     run_aggregate(
         tension_map_paths(sm.input.tension_maps, expressions, tiles),

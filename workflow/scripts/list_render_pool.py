@@ -15,5 +15,6 @@ with stage_run(sm.log[0], job=sm) as progress:
         list(sm.params.identities),
         sm.params.clean_root,
         list(sm.params.tiles),
+        reports=dict(sm.params.reports),
         progress=progress,
     )

@@ -21,5 +21,7 @@ with stage_run(sm.log[0], job=sm) as progress:
         preview_png=sm.output.preview,
         override_albedo=list(sm.input.override_albedo) or None,
         override_displacement=list(sm.input.override_displacement) or None,
+        auto_mask=sm.params.auto_mask,
+        model=sm.input.model,
         progress=progress,
     )

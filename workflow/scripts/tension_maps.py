@@ -7,7 +7,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 
 from stages.facemodel import load  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
-from stages.wrinkles import run_tension_maps, tension_map_paths  # noqa: E402
+from stages.wrinkles import TENSION_LISTING, run_tension_maps, tension_map_paths  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
@@ -22,5 +22,6 @@ with stage_run(sm.log[0], job=sm) as progress:
         tension_params=sm.params.tension,
         reference_texture=sm.params.clean_albedo[model.skin_tiles[0]],
         pad=sm.params.pad,
+        listing=os.path.join(sm.output[0], TENSION_LISTING),
         progress=progress,
     )

@@ -27,6 +27,12 @@ default-resources:
 # jobs of one group that depend on each other form one sbatch job (an identity's registrations,
 # an identity's masks, cleanup, tension maps and aggregation, all atlas jobs with their summary),
 # and group-components bundles that many such independent sets into one sbatch job.
+# The graft selections and grafts join groups here, not in their rules: every one of them
+# depends on the graft candidate listing, so Snakemake's check of a group's ancestors grows
+# with targets x candidates, and a dry run without this profile stays linear in the identities.
+groups:
+  select_graft_source: graft_select
+  graft_wrinkles: graft
 group-components:
   atlas: 64
   register: 1
