@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# two workers, one test file each at a time (module fixtures are built once per file)
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(CORES) --dist loadfile
 
 bench: setup
 	$(PY) tests/bench/bench_tension.py

@@ -16,6 +16,7 @@ import os
 import re
 import string
 
+from stages import layout
 from stages.errors import InputError
 
 #: Identity and expression names (the DAG's wildcard constraints in workflow/rules/common.smk).
@@ -250,7 +251,7 @@ def showcase_settings(config: dict, expression_identities) -> tuple:
 
 
 #: The simulated library's folder (``scans.source: demo``).
-SIMULATED_ROOT = "results/scans"
+SIMULATED_ROOT = layout.SCANS
 
 
 def scan_sources(config: dict) -> list:

@@ -88,6 +88,19 @@ def repair_tile(
     return out_a, out_d
 
 
+def _automatic(auto_mask, model, edit: dict, size: int) -> tuple:
+    """``(AutoMaskParams or None, {tile: kept texels})``: the automatic mask's parameters when
+    it is on and the edit layer marks nothing in any tile."""
+    if auto_mask is None or any(edit_region(read_mask(p, size)).any() for p in edit.values()):
+        return None, {}
+    auto = AutoMaskParams.from_dict(auto_mask)
+    if model is None:
+        return auto, {}
+    from stages.facemodel import FaceModel, load
+
+    return auto, keep_mask(model if isinstance(model, FaceModel) else load(model), size, auto)
+
+
 def run_repair_neutral(
     albedo,
     displacement,
@@ -150,15 +163,7 @@ def run_repair_neutral(
         over_d = tile_paths(override_displacement, "clean displacement override", tiles)
     size = image_info(ba[tiles[0]])[0]
     report = {"source": None, "tiles": {}}
-    auto = None
-    if over_a is None and auto_mask is not None:
-        marked = any(edit_region(read_mask(ed[t], size)).any() for t in tiles)
-        auto = None if marked else AutoMaskParams.from_dict(auto_mask)
-    keep = {}
-    if auto is not None and model is not None:
-        from stages.facemodel import FaceModel, load
-
-        keep = keep_mask(model if isinstance(model, FaceModel) else load(model), size, auto)
+    auto, keep = (None, {}) if over_a is not None else _automatic(auto_mask, model, ed, size)
     rows = []
     with BackgroundWriter(pending=1) as writer:
         for t in tiles:
