@@ -180,3 +180,13 @@ def test_forcerun_one_identity_reruns_only_that_identity(workdir):
     out = proc.stdout + proc.stderr
     assert planned_jobs(out)["simulate_scans"] == 1
     assert planned_outputs(out) == ["results/scans/id000"]
+
+
+def test_ablation_config_plans_both_experiments(workdir):
+    """The shipped ablation config validates and plans the landmark and normals experiments."""
+    proc = snakemake(workdir, "all", "-n", "--configfile", "config/ablation.yaml")
+    jobs = planned_jobs(proc.stdout + proc.stderr)
+    assert jobs.get("render_shard") == 6, jobs
+    for rule in ("train_landmarks", "train_normals", "render_analog", "normals_report", "report"):
+        assert rule in jobs, (rule, jobs)
+    assert jobs["train_landmarks"] == jobs["train_normals"] == 4

@@ -59,6 +59,18 @@ def resolve_arch(arch: dict | None = None) -> dict:
         raise InputError(
             "evaluate.model: eyelid_points, hidden and convs_per_block must be >= 1, margin >= 0"
         )
+    out["eye_channels"] = [int(c) for c in out["eye_channels"]]
+    out["eye_crop_size"], out["eye_hidden"] = int(out["eye_crop_size"]), int(out["eye_hidden"])
+    out["eye_margin"] = float(out["eye_margin"])
+    if out["eye_crop_size"]:
+        eb = len(out["eye_channels"])
+        if not eb or min(out["eye_channels"]) < 1 or out["eye_hidden"] < 1:
+            raise InputError("evaluate.model: eye_channels and eye_hidden must be positive")
+        if out["eye_crop_size"] < 2**eb or out["eye_crop_size"] % 2**eb or out["eye_margin"] < 0:
+            raise InputError(
+                f"evaluate.model.eye_crop_size {out['eye_crop_size']} must be 0 or a multiple of "
+                f"2^{eb} (one halving per eye conv block), eye_margin >= 0"
+            )
     return out
 
 
@@ -67,16 +79,20 @@ def n_points(arch: dict) -> int:
     return 68 + len(LIDS) * int(arch["eyelid_points"])
 
 
-class LandmarkCNN(nn.Module):
-    """Conv blocks (conv-BN-ReLU x convs_per_block, max-pool), a two-layer head; mean + offset."""
+class PointRegressor(nn.Module):
+    """Conv blocks (conv-BN-ReLU x convs_per_block, max-pool), a two-layer head; mean + offset.
 
-    def __init__(self, arch: dict):
+    ``points`` outputs in normalised crop coordinates, as ``mean_shape`` (set from the training
+    targets) plus a learned offset whose last layer starts at zero.
+    """
+
+    def __init__(
+        self, cin: int, channels, convs_per_block: int, crop_size: int, hidden: int, points: int
+    ):
         super().__init__()
-        self.arch = resolve_arch(arch)
-        a = self.arch
-        layers, cin = [], 1 if a["grey"] else 3
-        for c in a["channels"]:
-            for _ in range(a["convs_per_block"]):
+        layers = []
+        for c in channels:
+            for _ in range(convs_per_block):
                 layers += [
                     nn.Conv2d(cin, c, 3, padding=1, bias=False),
                     nn.BatchNorm2d(c),
@@ -85,22 +101,41 @@ class LandmarkCNN(nn.Module):
                 cin = c
             layers.append(nn.MaxPool2d(2))
         self.features = nn.Sequential(*layers)
-        side = a["crop_size"] // 2 ** len(a["channels"])
-        k = n_points(a)
+        side = crop_size // 2 ** len(channels)
         self.head = nn.Sequential(
             nn.Flatten(),
-            nn.Linear(cin * side * side, a["hidden"]),
+            nn.Linear(cin * side * side, hidden),
             nn.ReLU(inplace=True),
-            nn.Linear(a["hidden"], 2 * k),
+            nn.Linear(hidden, 2 * points),
         )
         nn.init.zeros_(self.head[-1].weight)
         nn.init.zeros_(self.head[-1].bias)
-        self.register_buffer("mean_shape", torch.zeros(k, 2))
+        self.register_buffer("mean_shape", torch.zeros(points, 2))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, C, S, S) crops -> (B, K, 2) normalised points."""
         offset = self.head(self.features(x)).view(x.shape[0], -1, 2)
         return self.mean_shape + offset
+
+
+class LandmarkCNN(PointRegressor):
+    """The face model (68 landmarks and 4 lids from a face crop) and, when ``eye_crop_size`` is
+    set, ``eye``: the eye model (one eye's two lids from a crop around it,
+    :mod:`stages.evaluate.eyes`)."""
+
+    def __init__(self, arch: dict):
+        a = resolve_arch(arch)
+        super().__init__(
+            1 if a["grey"] else 3, a["channels"], a["convs_per_block"], a["crop_size"],
+            a["hidden"], n_points(a),
+        )  # fmt: skip
+        self.arch = a
+        self.eye = None
+        if a["eye_crop_size"]:
+            self.eye = PointRegressor(
+                1 if a["grey"] else 3, a["eye_channels"], a["convs_per_block"],
+                a["eye_crop_size"], a["eye_hidden"], 2 * a["eyelid_points"],
+            )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- crops
@@ -135,27 +170,36 @@ def read_crops(data: LandmarkSet, arch: dict, boxes: np.ndarray | None = None):
     InputError
         An image that cannot be read, naming the file.
     """
+    a = resolve_arch(arch)
+    frames = square_boxes(set_boxes(data) if boxes is None else boxes, a["margin"])
+    return crop_frames(data.images, [frames], a["crop_size"], a["grey"])[0], frames
+
+
+def crop_frames(images, frames: list, size: int, grey: bool) -> list:
+    """Standardised ``size`` px crops of every image at each of several frame sets.
+
+    ``frames`` is a list of (N, 3) ``ox, oy, side`` arrays (one crop per image and array); every
+    image is decoded once. Returns one (N, C, size, size) float32 array per frame set.
+    """
     import cv2
 
-    a = resolve_arch(arch)
-    s = a["crop_size"]
-    frames = square_boxes(set_boxes(data) if boxes is None else boxes, a["margin"])
-    crops = np.zeros((len(data), 1 if a["grey"] else 3, s, s), np.float32)
-    flag = cv2.IMREAD_GRAYSCALE if a["grey"] else cv2.IMREAD_COLOR
-    for i, path in enumerate(data.images):  # one decode per image file
+    out = [np.zeros((len(images), 1 if grey else 3, size, size), np.float32) for _ in frames]
+    flag = cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR
+    for i, path in enumerate(images):  # one decode per image file
         img = cv2.imread(os.fspath(path), flag)
         if img is None:
             raise InputError("cannot read image (missing or not an image)", path)
-        ox, oy, side = frames[i]
-        k = s / side
-        # corner-convention u = (x - ox) k; OpenCV indexes pixel centres: x_cv = x - 0.5
-        m = np.array([[k, 0.0, (0.5 - ox) * k - 0.5], [0.0, k, (0.5 - oy) * k - 0.5]])
-        out = cv2.warpAffine(
-            img, m, (s, s), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR
-        ).astype(np.float32)
-        out = out[None] if a["grey"] else out[..., ::-1].transpose(2, 0, 1)
-        crops[i] = (out - out.mean()) / (out.std() + 1e-3)
-    return crops, frames
+        for crops, fr in zip(out, frames):
+            ox, oy, side = fr[i]
+            k = size / side
+            # corner-convention u = (x - ox) k; OpenCV indexes pixel centres: x_cv = x - 0.5
+            m = np.array([[k, 0.0, (0.5 - ox) * k - 0.5], [0.0, k, (0.5 - oy) * k - 0.5]])
+            c = cv2.warpAffine(
+                img, m, (size, size), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR
+            ).astype(np.float32)
+            c = c[None] if grey else c[..., ::-1].transpose(2, 0, 1)
+            crops[i] = (c - c.mean()) / (c.std() + 1e-3)
+    return out
 
 
 def to_normalised(points: np.ndarray, frames: np.ndarray) -> np.ndarray:
@@ -265,14 +309,25 @@ def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN,
 
 
 def predict(model: LandmarkCNN, data: LandmarkSet, batch_size: int = 64) -> dict:
-    """Predicted pixels for every image: ``landmarks`` (N, 68, 2) and ``eyelids``."""
+    """Predicted pixels for every image: ``landmarks`` (N, 68, 2) and ``eyelids``.
+
+    With an eye model the lids are its predictions in crops around the predicted eyes.
+    """
     crops, frames = read_crops(data, model.arch)
-    model.eval()
+    norm = run_batches(model, crops, n_points(model.arch), batch_size)
+    lm, lids = split_points(to_pixels(norm.astype(np.float64), frames), model.arch)
+    if model.eye is not None:
+        from stages.evaluate.eyes import predict_eyelids
+
+        lids = predict_eyelids(model.eye, data, model.arch, lm, batch_size)
+    return {"landmarks": lm, "eyelids": lids}
+
+
+def run_batches(net: nn.Module, crops: np.ndarray, points: int, batch_size: int) -> np.ndarray:
+    """(N, points, 2) outputs of ``net`` (in eval mode) on the crops, in batches."""
+    net.eval()
     out = []
     with torch.no_grad():
         for start in range(0, len(crops), batch_size):  # batches, not images
-            out.append(model(torch.from_numpy(crops[start : start + batch_size])).numpy())
-    k = n_points(model.arch)
-    norm = np.concatenate(out) if out else np.zeros((0, k, 2), np.float32)
-    lm, lids = split_points(to_pixels(norm.astype(np.float64), frames), model.arch)
-    return {"landmarks": lm, "eyelids": lids}
+            out.append(net(torch.from_numpy(crops[start : start + batch_size])).numpy())
+    return np.concatenate(out) if out else np.zeros((0, points, 2), np.float32)

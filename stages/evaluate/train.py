@@ -18,6 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from stages.errors import InputError
+from stages.evaluate.eyes import eye_crops, eye_targets
 from stages.evaluate.model import (
     LandmarkCNN,
     read_crops,
@@ -89,7 +90,7 @@ def fit(
     seed: int = 0,
     progress=print,
 ) -> tuple[LandmarkCNN, list[float]]:
-    """Train a :class:`LandmarkCNN` on crops and normalised targets.
+    """Train a :class:`LandmarkCNN`'s face model on crops and normalised targets.
 
     Parameters
     ----------
@@ -99,34 +100,35 @@ def fit(
 
     Returns
     -------
-    model : LandmarkCNN (eval mode)
+    model : LandmarkCNN (eval mode; its eye model, if any, untrained)
     losses : list of float
         Mean training L1 loss per epoch.
     """
     cfg = resolve_train(train_cfg)
-    arch = resolve_arch(arch)
     set_determinism(seed, cfg["threads"])
+    model = LandmarkCNN(resolve_arch(arch))
+    return model, fit_regressor(model, crops, y, cfg, seed, progress)
+
+
+def fit_regressor(net, crops, y, cfg: dict, seed: int, progress=print, label="L1") -> list:
+    """Train a point regressor (its ``mean_shape`` from ``y``) with the augmentation; losses."""
     x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32))
     t = torch.from_numpy(np.ascontiguousarray(y, dtype=np.float32))
     if x.ndim != 4 or t.ndim != 3 or x.shape[0] != t.shape[0] or x.shape[0] == 0:
         raise ValueError(f"crops (N, C, S, S) {tuple(x.shape)} and y (N, K, 2) {tuple(t.shape)}")
-    model = LandmarkCNN(arch)
-    if t.shape[1] != model.mean_shape.shape[0]:
-        raise ValueError(
-            f"y has {t.shape[1]} points, the model predicts {model.mean_shape.shape[0]}"
-        )
-    model.mean_shape.copy_(t.mean(dim=0))
+    if t.shape[1] != net.mean_shape.shape[0]:
+        raise ValueError(f"y has {t.shape[1]} points, the model predicts {net.mean_shape.shape[0]}")
+    net.mean_shape.copy_(t.mean(dim=0))
 
     def batch_loss(idx, gen):
         xb, yb = augment(x[idx], t[idx], cfg["augment"], gen)
-        return F.l1_loss(model(xb), yb)
+        return F.l1_loss(net(xb), yb)
 
-    losses = run_epochs(
-        model, len(x), batch_loss, epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
+    return run_epochs(
+        net, len(x), batch_loss, epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
         learning_rate=float(cfg["learning_rate"]), weight_decay=float(cfg["weight_decay"]),
-        seed=seed, label="L1", progress=progress,
+        seed=seed, label=label, progress=progress,
     )  # fmt: skip
-    return model, losses
 
 
 def run_epochs(
@@ -218,6 +220,13 @@ def train_landmarks(
         "train": cfg,
         "losses": losses,
     }
+    if model.eye is not None:
+        ecrops, eframes = eye_crops(data, arch, data.landmarks)
+        progress(f"{data.name}: {len(ecrops)} eye crops {ecrops.shape[1:]} read")
+        set_determinism(seed, cfg["threads"])
+        summary["eye_losses"] = fit_regressor(
+            model.eye, ecrops, eye_targets(data, arch, eframes), cfg, seed, progress, "eye L1"
+        )
     save_checkpoint(out_path, model, meta=summary)
     progress(f"{data.name}: trained in {time.perf_counter() - t0:.1f} s")
     return summary

@@ -273,9 +273,14 @@ def _read_geometry(mesh_path: str, check_manifold: bool, progress):
     return v, tris, mesh.uvs, uv_tris, mesh.texture, cleanup
 
 
+def _has_albedo_file(scan_dir: str) -> bool:
+    """Whether the folder holds ``albedo.<ext>`` in one of the texture formats."""
+    return any(os.path.exists(os.path.join(scan_dir, "albedo" + e)) for e in TEXTURE_EXTENSIONS)
+
+
 def _albedo_path(scan_dir: str, mesh_path: str, texture: str | None) -> str:
     """``albedo.<ext>`` of the folder, else the texture the mesh's material names."""
-    if any(os.path.exists(os.path.join(scan_dir, "albedo" + e)) for e in TEXTURE_EXTENSIONS):
+    if _has_albedo_file(scan_dir):
         return find_file(scan_dir, "albedo")
     if texture:
         path = os.path.join(os.path.dirname(mesh_path), texture)
@@ -296,8 +301,7 @@ def _read_albedo(scan_dir: str, mesh_path: str, texture: str | None) -> tuple:
     ``albedo.<ext>`` of the folder; else the base colour image a glTF/GLB mesh embeds; else the
     texture file the mesh's material names.
     """
-    has_file = any(os.path.exists(os.path.join(scan_dir, "albedo" + e)) for e in TEXTURE_EXTENSIONS)
-    if not has_file and mesh_path.endswith((".glb", ".gltf")):
+    if not _has_albedo_file(scan_dir) and mesh_path.endswith((".glb", ".gltf")):
         embedded = embedded_base_colour(mesh_path)
         if embedded is not None:
             data, ext = embedded

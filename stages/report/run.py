@@ -14,18 +14,25 @@ from stages.report.tables import MODEL_ORDER, write_tables
 
 
 def _training_lines(training) -> list[str]:
-    lines = [
-        "| model | training images | epochs | first / last L1 |",
-        "|---|---:|---:|---:|",
-    ]
+    summaries = []
     for path in training:
         with open(path, encoding="utf-8") as fh:
-            s = json.load(fh)
+            summaries.append(json.load(fh))
+    eye = any("eye_losses" in s for s in summaries)  # the eye model's own column
+    lines = [
+        "| model | training images | epochs | first / last L1 |" + (" eye model L1 |" if eye else ""),
+        "|---|---:|---:|---:|" + ("---:|" if eye else ""),
+    ]
+    for s in summaries:
         losses = s.get("losses") or [float("nan")]
-        lines.append(
+        row = (
             f"| {s.get('variant', s.get('set'))} | {s['images']} | {len(s['losses'])} | "
             f"{losses[0]:.4f} / {losses[-1]:.4f} |"
         )
+        if eye:
+            e = s.get("eye_losses") or [float("nan")]
+            row += f" {e[0]:.4f} / {e[-1]:.4f} |"
+        lines.append(row)
     return lines
 
 

@@ -607,8 +607,9 @@ properties:
           CNN architecture (stages.evaluate.model): crop_size (px, a multiple of
           2^len(channels)), channels (one conv block each, halving the size), convs_per_block
           (3x3 conv-BN-ReLU layers per block), hidden (head width), grey (bool),
-          margin (box widening per side), eyelid_points (per lid). A checkpoint of another
-          architecture is an error.
+          margin (box widening per side), eyelid_points (per lid); the eye model
+          (stages.evaluate.eyes): eye_crop_size (0 is off), eye_channels, eye_hidden, eye_margin.
+          A checkpoint of another architecture is an error.
         additionalProperties: false
         properties:
           crop_size: {type: integer, minimum: 8, default: 64}
@@ -618,6 +619,10 @@ properties:
           grey: {type: boolean, default: true}
           margin: {type: number, minimum: 0, default: 0.1}
           eyelid_points: {type: integer, minimum: 1, default: 7}
+          eye_crop_size: {type: integer, minimum: 0, default: 0, description: "Eye model crop (px, a multiple of 2^len(eye_channels)); 0 leaves the lids to the face model."}
+          eye_channels: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [16, 32, 64], description: "Features per conv block of the eye model."}
+          eye_hidden: {type: integer, minimum: 1, default: 128, description: "Head width of the eye model."}
+          eye_margin: {type: number, minimum: 0, default: 0.35, description: "Eye crop: the eye-corner distance widened by this share per side."}
       train:
         type: object
         default: {}
