@@ -114,9 +114,7 @@ def test_eye_model_learns_the_lids_and_checkpoints_are_identical(eyes, tmp_path)
     pred = LM.predict(net, test)
     truth = {k: resample_polyline(test.eyelids[k], 3) for k in LIDS}
     err = np.mean([np.linalg.norm(pred["eyelids"][k] - truth[k], axis=-1).mean() for k in LIDS])
-    mean = np.mean(
-        [np.linalg.norm(truth[k] - truth[k].mean(axis=0), axis=-1).mean() for k in LIDS]
-    )
+    mean = np.mean([np.linalg.norm(truth[k] - truth[k].mean(axis=0), axis=-1).mean() for k in LIDS])
     assert err < 0.5 * mean, (err, mean)
     # the face model's own lids, from its 32 px face crop, are far worse
     eye, net.eye = net.eye, None

@@ -102,4 +102,3 @@ def predict_eyelids(
         rows = pix[k * n : (k + 1) * n]
         out[upper], out[lower] = rows[:, :p], rows[:, p:]
     return out
-

@@ -189,7 +189,7 @@ def crop_frames(images, frames: list, size: int, grey: bool) -> list:
         img = cv2.imread(os.fspath(path), flag)
         if img is None:
             raise InputError("cannot read image (missing or not an image)", path)
-        for crops, fr in zip(out, frames):
+        for crops, fr in zip(out, frames, strict=True):
             ox, oy, side = fr[i]
             k = size / side
             # corner-convention u = (x - ox) k; OpenCV indexes pixel centres: x_cv = x - 0.5

@@ -20,7 +20,8 @@ def _training_lines(training) -> list[str]:
             summaries.append(json.load(fh))
     eye = any("eye_losses" in s for s in summaries)  # the eye model's own column
     lines = [
-        "| model | training images | epochs | first / last L1 |" + (" eye model L1 |" if eye else ""),
+        "| model | training images | epochs | first / last L1 |"
+        + (" eye model L1 |" if eye else ""),
         "|---|---:|---:|---:|" + ("---:|" if eye else ""),
     ]
     for s in summaries:
