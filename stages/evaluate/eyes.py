@@ -18,7 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.evaluate.model import PointRegressor, crop_frames, run_batches
+from stages.evaluate.model import (
+    PointRegressor,
+    crop_frames,
+    run_batches,
+    to_normalised,
+    to_pixels,
+)
 from stages.evaluate.samples import LandmarkSet
 
 __all__ = ["EYES", "eye_frames", "eye_crops", "eye_targets", "eye_to_pixels", "predict_eyelids"]
@@ -79,14 +85,12 @@ def eye_targets(data: LandmarkSet, arch: dict, frames: np.ndarray) -> np.ndarray
             for _, _, lids, _ in EYES
         ]
     )
-    norm = 2.0 * (pix - frames[:, None, :2]) / frames[:, None, 2:3] - 1.0
-    return _mirror_x(norm, len(data))
+    return _mirror_x(to_normalised(pix, frames), len(data))
 
 
 def eye_to_pixels(norm: np.ndarray, frames: np.ndarray, n_images: int) -> np.ndarray:
     """Inverse of the target mapping: (2N, K, 2) normalised eye points -> image pixels."""
-    n = _mirror_x(norm, n_images)
-    return frames[:, None, :2] + 0.5 * (n + 1.0) * frames[:, None, 2:3]
+    return to_pixels(_mirror_x(norm, n_images), frames)
 
 
 def predict_eyelids(
