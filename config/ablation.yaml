@@ -24,6 +24,7 @@ evaluate:
   model: {crop_size: 128, channels: [16, 32, 64, 96], convs_per_block: 1, hidden: 256, eyelid_points: 7,
           eye_crop_size: 64, eye_channels: [16, 32, 64], eye_hidden: 128, eye_margin: 0.35}
   train: {epochs: 60, batch_size: 16, learning_rate: 0.002, threads: 1}
-  normals: {enabled: true, crop_size: 128, channels: [16, 32, 64], epochs: 30, batch_size: 8}
+  normals: {enabled: true, crop_size: 128, channels: [12, 24, 48, 96, 128], coords: true, batch_norm: true,
+            epochs: 24, batch_size: 8}
   sets: {renders: true, menpo: true, real_analog: demo}
   baselines: {dlib: true}

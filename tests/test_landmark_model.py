@@ -280,3 +280,29 @@ def test_load_shard_of_a_real_render(demo_model, tmp_path):
     assert gap < 0.5, gap
     crops, _ = LM.read_crops(data, TINY)
     assert crops.shape == (2, 1, 32, 32) and np.all(np.isfinite(crops))
+
+
+def test_shrinking_crops_average_instead_of_aliasing():
+    """A crop that shrinks the image by 2.25 averages each pixel's footprint: a one-pixel
+    checkerboard becomes flat grey (bilinear sampling keeps most of its contrast as moire),
+    and a blob lands where the similarity puts it."""
+    import cv2
+
+    from stages.evaluate.model import warp_crop
+
+    yy, xx = np.mgrid[0:288, 0:288]
+    checker = ((xx + yy) % 2).astype(np.float32)
+    k = 1 / 2.25
+    m = np.array([[k, 0.0, 3.3], [0.0, k, -2.1]])
+    inside = np.s_[10:-10, 10:-10]
+    assert cv2.warpAffine(checker, m, (128, 128), flags=cv2.INTER_LINEAR)[inside].std() > 0.1
+    np.testing.assert_allclose(warp_crop(checker, m, 128)[inside], 0.5, atol=0.02)
+    blob = np.exp(-((xx - 140.0) ** 2 + (yy - 101.0) ** 2) / (2 * 6.0**2)).astype(np.float32)
+    c = warp_crop(blob, m, 128)
+    gy, gx = np.mgrid[0:128, 0:128]
+    centre = np.array([(gx * c).sum(), (gy * c).sum()]) / c.sum()
+    np.testing.assert_allclose(centre, m[:, :2] @ [140.0, 101.0] + m[:, 2], atol=0.1)
+    up = np.array([[2.0, 0.0, -50.0], [0.0, 2.0, -40.0]])  # an enlarging crop: plain bilinear
+    np.testing.assert_array_equal(
+        warp_crop(blob, up, 64), cv2.warpAffine(blob, up, (64, 64), flags=cv2.INTER_LINEAR)
+    )

@@ -27,6 +27,8 @@ def test_unet_shapes_and_unit_output():
     net = UNet([4, 8, 16])
     y = net(torch.zeros(2, 3, 32, 32))
     assert y.shape == (2, 3, 32, 32)
+    for opts in ({"coords": True}, {"batch_norm": True}):
+        assert UNet([4, 8, 16], **opts)(torch.zeros(2, 3, 32, 32)).shape == (2, 3, 32, 32)
     np.testing.assert_allclose(torch.linalg.vector_norm(y, dim=1).detach().numpy(), 1.0, atol=1e-5)
     with pytest.raises(InputError, match="channels"):
         UNet([8])
@@ -94,9 +96,39 @@ def test_unet_overfits_a_tiny_set():
     assert np.nanmean(m["mean_face"]) < 8.0, np.nanmean(m["mean_face"])
 
 
-def test_same_config_gives_byte_identical_checkpoints(tmp_path):
+def test_coordinate_channels_tell_the_network_where_it_is(tmp_path):
+    """Normals that depend on the position alone (a dome) under an image that carries no
+    shape (noise): with the position channels the U-Net learns them, without them it cannot
+    (its receptive field does not reach the crop's border from the centre)."""
+    rng = np.random.default_rng(0)
+    size, n = 32, 6
+    yy, xx = np.mgrid[0:size, 0:size] / (size - 1) * 2 - 1
+    dome = np.stack([0.8 * xx, 0.8 * yy, np.ones_like(xx)], -1)
+    dome /= np.linalg.norm(dome, axis=-1, keepdims=True)
+    face = np.ones((n, size, size), bool)
+    data = {"images": rng.uniform(0.4, 0.6, (n, 3, size, size)).astype(np.float32),
+            "normals": np.broadcast_to(dome, (n, size, size, 3)).astype(np.float32),
+            "face": face, "wrinkle": face, "names": [str(i) for i in range(n)]}  # fmt: skip
+    err = {}
+    for coords in (False, True):
+        cfg = {"crop_size": size, "channels": [4, 8], "epochs": 120, "batch_size": 3,
+               "learning_rate": 5e-3, "threads": 1, "coords": coords}  # fmt: skip
+        model, _ = fit_unet(data, cfg, seed=0, progress=lambda *_: None)
+        assert model.coords is coords
+        pred = predict_normals(model, data["images"])
+        err[coords] = float(angular_error(pred, data["normals"]).mean())
+        save_normals_checkpoint(tmp_path / "m.pt", model)
+        again, _ = load_normals_checkpoint(tmp_path / "m.pt")
+        assert again.coords is coords
+        np.testing.assert_array_equal(predict_normals(again, data["images"]), pred)
+    assert err[True] < 12.0 and err[True] < 0.4 * err[False], err
+
+
+@pytest.mark.parametrize("options", [{}, {"coords": True, "batch_norm": True}])
+def test_same_config_gives_byte_identical_checkpoints(tmp_path, options):
     data = _toy_set(n=4, size=16)
-    cfg = {"crop_size": 16, "channels": [4, 8], "epochs": 3, "batch_size": 2, "threads": 1}
+    cfg = {"crop_size": 16, "channels": [4, 8], "epochs": 3, "batch_size": 2, "threads": 1,
+           **options}  # fmt: skip
     paths = []
     for k in range(2):
         model, _ = fit_unet(data, cfg, seed=3, progress=lambda *_: None)
@@ -106,6 +138,11 @@ def test_same_config_gives_byte_identical_checkpoints(tmp_path):
     assert paths[0].read_bytes() == paths[1].read_bytes()
     model, meta = load_normals_checkpoint(paths[0])
     assert meta == {"seed": 3} and model.channels == [4, 8]
+    assert model.batch_norm is bool(options.get("batch_norm")) and not model.training
+    np.testing.assert_array_equal(
+        predict_normals(model, data["images"]), predict_normals(fit_unet(data, cfg, seed=3,
+        progress=lambda *_: None)[0], data["images"]),
+    )  # fmt: skip
     other, _ = fit_unet(data, cfg, seed=4, progress=lambda *_: None)
     save_normals_checkpoint(tmp_path / "other.pt", other)
     assert (tmp_path / "other.pt").read_bytes() != paths[0].read_bytes()
@@ -119,7 +156,9 @@ def test_same_config_gives_byte_identical_checkpoints(tmp_path):
 def test_real_analog_normals_hold_the_true_displacement(demo_model, tmp_path):
     """The real-analog normals come from the true meshes with their true displacement: the
     same scan rendered with the displacement switched off gives other normals exactly where
-    the true wrinkle displacement is, and the same normals elsewhere."""
+    the true wrinkle displacement is, and nearly the same normals elsewhere. Without the bump
+    of the maps (true displacement alone) the pass shows the micropolygons' flat facets
+    everywhere instead, and the folds drown in them."""
     from stages.evaluate.analog import render_analog
     from stages.evaluate.normals import load_normal_set
     from stages.simulate import DEFAULT_POSED_EXPRESSIONS, simulate_identity
@@ -129,27 +168,33 @@ def test_real_analog_normals_hold_the_true_displacement(demo_model, tmp_path):
         expressions={"surprise": DEFAULT_POSED_EXPRESSIONS["surprise"]}, progress=lambda *_: None,
     )  # fmt: skip
     sets = {}
-    for name, scale in (("true", 1.0), ("flat", 0.0)):
+    for name, scale, bump in (("true", 1.0, True), ("flat", 0.0, True), ("facets", 1.0, False)):
         cfg = {"resolution": 160, "samples": 2, "denoise": False, "max_bounces": 1,
-               "displacement": {"scale": scale}, "tension": {"strength": 8.0}}  # fmt: skip
+               "displacement": {"scale": scale, "bump": bump}, "tension": {"strength": 8.0}}  # fmt: skip
         render_analog(
             tmp_path / "scans", None, tmp_path / name, views=0, other_views=1, config=cfg,
             model=demo_model, progress=lambda *_: None,
         )  # fmt: skip
         sets[name] = load_normal_set([tmp_path / name], 128, progress=lambda *_: None)
     true, flat = sets["true"], sets["flat"]
-    names = [[n.split("/")[1] for n in x["names"]] for x in (true, flat)]
-    assert names[0] == names[1] and len(names[0]) == 2  # neutral, surprise
-    diff = angular_error(true["normals"], flat["normals"])
-    face = true["face"] & flat["face"]
+    names = [[n.split("/")[1] for n in x["names"]] for x in sets.values()]
+    assert names[0] == names[1] == names[2] and len(names[0]) == 2  # neutral, surprise
     s = 1  # the surprise image (the neutral is image 0)
+    face = true["face"] & flat["face"]
     w, rest = true["wrinkle"][s] & face[s], face[s] & ~true["wrinkle"][s]
-    print(
-        f"true vs flat normals, surprise: wrinkle pixels {w.sum()}, mean {diff[s][w].mean():.2f} "
-        f"deg there, {diff[s][rest].mean():.2f} elsewhere; neutral {diff[0][face[0]].mean():.2f}"
-    )
-    # displacement changes the normals (skin grain everywhere at this size, a few tenths of a
-    # degree), and twice as much where the true folds are: the compressed forehead
-    assert w.sum() > 50 and diff[s][rest].mean() > 0.1
-    assert diff[s][w].mean() > 1.5 * diff[s][rest].mean()
-    assert diff[s][w].mean() > 1.5 * diff[0][face[0]].mean()
+    mean = {}
+    for name in ("true", "facets"):
+        diff = angular_error(sets[name]["normals"], flat["normals"])
+        mean[name] = (diff[s][w].mean(), diff[s][rest].mean(), diff[0][face[0]].mean())
+        print(
+            f"{name} vs flat normals, surprise: wrinkle pixels {w.sum()}, mean "
+            f"{mean[name][0]:.2f} deg there, {mean[name][1]:.2f} elsewhere; neutral "
+            f"{mean[name][2]:.2f}"
+        )
+    # displacement changes the normals (skin grain everywhere, a few tenths of a degree) and
+    # several times as much where the true folds are: the compressed forehead
+    fold, elsewhere, neutral = mean["true"]
+    assert w.sum() > 50 and elsewhere > 0.1
+    assert fold > 3.0 * elsewhere and fold > 3.0 * neutral
+    # true displacement alone: facets everywhere, weaker folds than with the bump
+    assert mean["facets"][1] > 2.0 * elsewhere and mean["facets"][0] < 0.5 * fold

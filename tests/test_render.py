@@ -607,6 +607,33 @@ def test_render_speed_settings_reach_blender():
         scene.close()
 
 
+@pytest.mark.parametrize(
+    "displacement, method",
+    [
+        ({}, "BOTH"),
+        ({"bump": False}, "DISPLACEMENT"),
+        ({"method": "fixed"}, "BOTH"),
+        ({"method": "fixed", "bump": False}, "DISPLACEMENT"),
+        ({"method": "bump"}, "BUMP"),
+    ],
+)
+def test_displacement_method_reaches_the_skin_material(displacement, method):
+    """True displacement shades with the maps' bump unless ``bump`` is off."""
+    import bpy
+
+    from stages.render import blender
+
+    cfg = R.resolve_config({"resolution": 32, "samples": 1, "displacement": displacement})
+    quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
+    uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
+    scene = blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg)
+    try:
+        skin = [m for m in bpy.data.materials if m.name.startswith("skin")]
+        assert skin and {m.displacement_method for m in skin} == {method}
+    finally:
+        scene.close()
+
+
 class _Device:
     def __init__(self, name, kind):
         self.name, self.type, self.use = name, kind, False

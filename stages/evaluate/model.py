@@ -175,6 +175,37 @@ def read_crops(data: LandmarkSet, arch: dict, boxes: np.ndarray | None = None):
     return crop_frames(data.images, [frames], a["crop_size"], a["grey"])[0], frames
 
 
+def warp_crop(img: np.ndarray, m: np.ndarray, size: int, border: float = 0.0) -> np.ndarray:
+    """``size`` px crop of ``img`` under the similarity ``m`` (2x3, image -> crop, no rotation).
+
+    OpenCV's ``warpAffine`` samples bilinearly whatever the flag (``INTER_AREA`` is a resize
+    mode only), so a crop that shrinks the image aliases detail finer than the crop's pixels:
+    folds a pixel or two wide turn into moire. A shrinking crop therefore first resizes the
+    whole image with ``INTER_AREA`` (each output pixel the mean of its footprint) to about the
+    crop's scale and then warps the small image with the remaining, near-unit similarity. An
+    enlarging crop warps bilinearly.
+    """
+    import cv2
+
+    k = float(m[0, 0])
+    warp = {"dsize": (size, size), "flags": cv2.INTER_LINEAR,
+            "borderMode": cv2.BORDER_CONSTANT, "borderValue": border}  # fmt: skip
+    if k >= 1.0:
+        return cv2.warpAffine(img, m, **warp)
+    h, w = img.shape[:2]
+    w2, h2 = max(1, round(w * k)), max(1, round(h * k))
+    small = cv2.resize(img, (w2, h2), interpolation=cv2.INTER_AREA)
+    sx, sy = w2 / w, h2 / h
+    # pixel centres: x_small = (x + 0.5) sx - 0.5, so u = k x + t = (k / sx) x_small + ...
+    m2 = np.array(
+        [
+            [k / sx, 0.0, k * (0.5 / sx - 0.5) + m[0, 2]],
+            [0.0, float(m[1, 1]) / sy, float(m[1, 1]) * (0.5 / sy - 0.5) + m[1, 2]],
+        ]
+    )
+    return cv2.warpAffine(small, m2, **warp)
+
+
 def crop_frames(images, frames: list, size: int, grey: bool) -> list:
     """Standardised ``size`` px crops of every image at each of several frame sets.
 
@@ -194,9 +225,7 @@ def crop_frames(images, frames: list, size: int, grey: bool) -> list:
             k = size / side
             # corner-convention u = (x - ox) k; OpenCV indexes pixel centres: x_cv = x - 0.5
             m = np.array([[k, 0.0, (0.5 - ox) * k - 0.5], [0.0, k, (0.5 - oy) * k - 0.5]])
-            c = cv2.warpAffine(
-                img, m, (size, size), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR
-            ).astype(np.float32)
+            c = warp_crop(img, m, size).astype(np.float32)
             c = c[None] if grey else c[..., ::-1].transpose(2, 0, 1)
             crops[i] = (c - c.mean()) / (c.std() + 1e-3)
     return out

@@ -11,9 +11,12 @@ Per image of a shard folder: ``NNNNNN.png`` (the input, sRGB), ``NNNNNN_normal.e
 (camera-space unit normals, OpenCV axes: x right, y down, z forward), ``NNNNNN_seg.png``
 (classes of the shard manifest), ``NNNNNN_weights.npz`` (``image``: per-pixel compression
 and expansion weight) and ``NNNNNN_landmarks.json`` (the face box). The crop is a square
-around the 68 landmarks, 1.6 times their larger side and raised by 15 % of its side so the
-forehead is in it, resampled to ``crop_size`` pixels (a similarity without rotation, so the
-normals keep their camera-space values; they are renormalised after the resampling).
+around the 68 landmarks, ``margin`` (default 1.6) times their larger side and raised by 15 %
+of its side so the forehead is in it, resampled to ``crop_size`` pixels (a similarity without
+rotation, so the normals keep their camera-space values). A crop that shrinks the render
+averages each crop pixel's footprint (:func:`stages.evaluate.model.warp_crop`), the image and
+the normals alike (the normals are renormalised after it), so folds finer than a crop pixel
+blur instead of aliasing.
 
 Pixels
 ------
@@ -77,14 +80,19 @@ DEFAULTS = defaults("evaluate", "normals")
 class UNet(nn.Module):
     """A small U-Net: RGB (B, 3, S, S) -> unit normals (B, 3, S, S).
 
-    Encoder levels of two 3x3 convolutions (ReLU) with ``channels[k]`` features, 2x2 max
-    pooling between levels; the decoder upsamples (nearest, then a 3x3 convolution), joins
-    the encoder features of the same level and applies two convolutions; a 1x1 convolution
-    gives three values, normalised to unit length. ``S`` must be divisible by
-    ``2 ** (len(channels) - 1)``.
+    Encoder levels of two 3x3 convolutions (each followed by batch normalisation with
+    ``batch_norm``, then ReLU) with ``channels[k]`` features, 2x2 max pooling between levels;
+    the decoder upsamples (nearest, then a 3x3 convolution), joins the encoder features of
+    the same level and applies two convolutions; a 1x1 convolution gives three values,
+    normalised to unit length. ``S`` must be divisible by ``2 ** (len(channels) - 1)``.
+
+    With ``coords`` two more input channels hold each pixel's position in the crop (x and y
+    in [-1, 1], as in CoordConv, Liu et al. 2018): the crop is centred on the face, so
+    position tells a convolution where on the face it is, which shading alone leaves open
+    (the cheek's normal turns outwards whatever the light).
     """
 
-    def __init__(self, channels=(16, 32, 64)):
+    def __init__(self, channels=(16, 32, 64), coords: bool = False, batch_norm: bool = False):
         super().__init__()
         channels = [int(c) for c in channels]
         if len(channels) < 2 or min(channels) < 1:
@@ -92,15 +100,20 @@ class UNet(nn.Module):
                 f"evaluate.normals.channels needs >= 2 positive widths, got {channels}"
             )
         self.channels = channels
+        self.coords = bool(coords)
+        self.batch_norm = bool(batch_norm)
 
         def block(cin, cout):
-            return nn.Sequential(
-                nn.Conv2d(cin, cout, 3, padding=1), nn.ReLU(inplace=True),
-                nn.Conv2d(cout, cout, 3, padding=1), nn.ReLU(inplace=True),
-            )  # fmt: skip
+            layers = []
+            for a in (cin, cout):
+                layers.append(nn.Conv2d(a, cout, 3, padding=1, bias=not self.batch_norm))
+                if self.batch_norm:
+                    layers.append(nn.BatchNorm2d(cout))
+                layers.append(nn.ReLU(inplace=True))
+            return nn.Sequential(*layers)
 
         self.down = nn.ModuleList()
-        cin = 3
+        cin = 5 if self.coords else 3
         for c in channels:
             self.down.append(block(cin, c))
             cin = c
@@ -112,6 +125,11 @@ class UNet(nn.Module):
         self.head = nn.Conv2d(channels[0], 3, 1)
 
     def forward(self, x):
+        if self.coords:
+            b, _, h, w = x.shape
+            ys = torch.linspace(-1.0, 1.0, h, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+            xs = torch.linspace(-1.0, 1.0, w, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+            x = torch.cat([x, xs, ys], dim=1)
         skips = []
         for k, level in enumerate(self.down):
             if k:
@@ -161,17 +179,17 @@ def normal_metrics(pred, true, face, wrinkle) -> dict:
 
 
 # ----------------------------------------------------------------------------- data
-def _crop_matrix(landmarks: np.ndarray, size: int) -> np.ndarray:
+def _crop_matrix(landmarks: np.ndarray, size: int, margin: float = 1.6) -> np.ndarray:
     """2x3 affine (image -> crop) of the square face crop around (68, 2) landmarks."""
     lo, hi = landmarks.min(axis=0), landmarks.max(axis=0)
-    side = 1.6 * float(max(hi - lo))
+    side = float(margin) * float(max(hi - lo))
     cx, cy = (lo + hi) / 2.0
     cy -= 0.15 * side
     s = size / side
     return np.array([[s, 0.0, size / 2.0 - s * cx], [0.0, s, size / 2.0 - s * cy]])
 
 
-def load_normal_set(folders, size: int, progress=print) -> dict:
+def load_normal_set(folders, size: int, progress=print, margin: float = 1.6) -> dict:
     """Every image of the shard folders as crops: the arrays a U-Net trains or is tested on.
 
     Returns
@@ -188,6 +206,7 @@ def load_normal_set(folders, size: int, progress=print) -> dict:
     import cv2
     import pandas as pd
 
+    from stages.evaluate.model import warp_crop
     from stages.imageio import read_image
 
     images, normals, face, wrinkle, names = [], [], [], [], []
@@ -216,17 +235,16 @@ def load_normal_set(folders, size: int, progress=print) -> dict:
                 comp = np.asarray(z["image"], np.float32)[..., 0]
             with open(paths["_landmarks.json"], encoding="utf-8") as fh:
                 lm = np.asarray(json.load(fh)["landmarks"], np.float64)
-            m = _crop_matrix(lm, size)
-            warp = {"dsize": (size, size), "borderMode": cv2.BORDER_CONSTANT, "borderValue": 0}
-            rgb_c = cv2.warpAffine(
-                np.ascontiguousarray(rgb, np.float32), m, flags=cv2.INTER_AREA, **warp
-            )
-            n_c = cv2.warpAffine(
-                np.ascontiguousarray(nrm[..., :3], np.float32), m, flags=cv2.INTER_LINEAR, **warp
-            )
+            m = _crop_matrix(lm, size, margin)
+            rgb_c = warp_crop(np.ascontiguousarray(rgb, np.float32), m, size)
+            # the mean normal of each crop pixel's footprint, renormalised
+            n_c = warp_crop(np.ascontiguousarray(nrm[..., :3], np.float32), m, size)
             n_c /= np.maximum(np.linalg.norm(n_c, axis=-1, keepdims=True), 1e-6)
-            seg_c = cv2.warpAffine(seg.astype(np.float32), m, flags=cv2.INTER_NEAREST, **warp)
-            comp_c = cv2.warpAffine(comp, m, flags=cv2.INTER_LINEAR, **warp)
+            seg_c = cv2.warpAffine(
+                seg.astype(np.float32), m, (size, size), flags=cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_CONSTANT, borderValue=0,
+            )  # fmt: skip
+            comp_c = warp_crop(comp, m, size)
             f = np.isin(seg_c.astype(np.int32), FACE_CLASSES)
             images.append(rgb_c.transpose(2, 0, 1))
             normals.append(n_c)
@@ -285,7 +303,7 @@ def fit_unet(data: dict, cfg: dict, seed: int = 0, progress=print) -> tuple[UNet
     x = _standardise(torch.from_numpy(data["images"]))
     y = torch.from_numpy(np.ascontiguousarray(data["normals"].transpose(0, 3, 1, 2)))
     m = torch.from_numpy(data["face"])
-    model = UNet(cfg["channels"])
+    model = UNet(cfg["channels"], coords=cfg["coords"], batch_norm=cfg["batch_norm"])
     losses = run_epochs(
         model, len(x), lambda idx, _gen: cosine_loss(model(x[idx]), y[idx], m[idx]),
         epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
@@ -311,7 +329,8 @@ def save_normals_checkpoint(path, model: UNet, meta: dict | None = None) -> None
 
     write_payload(
         path,
-        {"format": FORMAT, "channels": model.channels, "state_dict": model.state_dict(),
+        {"format": FORMAT, "channels": model.channels, "coords": model.coords,
+         "batch_norm": model.batch_norm, "state_dict": model.state_dict(),
          "meta": dict(meta or {})},
     )  # fmt: skip
 
@@ -321,7 +340,11 @@ def load_normals_checkpoint(path) -> tuple[UNet, dict]:
     from stages.evaluate.model import read_payload
 
     payload = read_payload(path, "normals model", FORMAT)
-    model = UNet(payload["channels"])
+    model = UNet(
+        payload["channels"],
+        coords=bool(payload.get("coords", False)),
+        batch_norm=bool(payload.get("batch_norm", False)),
+    )
     try:
         model.load_state_dict(payload["state_dict"])
     except (RuntimeError, KeyError) as exc:
@@ -337,7 +360,7 @@ def train_normals(
 ) -> dict:
     """Train on the shard folders and write the checkpoint; returns the training summary."""
     cfg = resolve_normals(cfg)
-    data = load_normal_set(folders, int(cfg["crop_size"]), progress)
+    data = load_normal_set(folders, int(cfg["crop_size"]), progress, cfg["margin"])
     t0 = time.perf_counter()
     model, losses = fit_unet(data, cfg, seed=seed, progress=progress)
     summary = {"images": len(data["names"]), "seed": int(seed), "normals": cfg, "losses": losses}
@@ -365,7 +388,7 @@ def evaluate_normals(checkpoint, sets: dict, cfg: dict | None = None, progress=p
     model, _ = load_normals_checkpoint(os.fspath(checkpoint))
     rows, per_image = [], {}
     for name, folders in sets.items():
-        data = load_normal_set(folders, int(cfg["crop_size"]), progress)
+        data = load_normal_set(folders, int(cfg["crop_size"]), progress, cfg["margin"])
         pred = predict_normals(model, data["images"])
         m = normal_metrics(pred, data["normals"], data["face"], data["wrinkle"])
         per_image[name] = m

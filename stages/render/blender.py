@@ -68,6 +68,20 @@ def pick_gpu(prefs, backends=GPU_BACKENDS):
     return None
 
 
+def _displacement_method(displacement: dict) -> str:
+    """Cycles' ``Material.displacement_method`` for the ``render.displacement`` section.
+
+    True displacement alone shades every micropolygon with its own flat normal: at a dicing
+    rate of a pixel or two the normals pass shows the facets as bands across the skin. With
+    ``bump`` (the default) Cycles' "displacement and bump" keeps the displaced geometry and
+    shades it with the displacement maps' bump on the smooth normals, so silhouettes, depth
+    and the shading normals all follow the maps.
+    """
+    if displacement["method"] in ("adaptive", "fixed"):
+        return "BOTH" if displacement["bump"] else "DISPLACEMENT"
+    return "BUMP"
+
+
 def _socket(sockets, identifier: str):
     """The socket of a node with this identifier (names repeat: a Mix node has three "A")."""
     for sock in sockets:
@@ -348,9 +362,7 @@ class Scene:
             return self._skin
         mat = bpy.data.materials.new(name)
         d = self.config["displacement"]["method"]
-        mat.displacement_method = {"adaptive": "DISPLACEMENT", "fixed": "DISPLACEMENT"}.get(
-            d, "BUMP"
-        )
+        mat.displacement_method = _displacement_method(self.config["displacement"])
         nt = mat.node_tree
         nodes, links = nt.nodes, nt.links
         bsdf = nodes["Principled BSDF"]

@@ -161,7 +161,7 @@ def write_normals_figure(checkpoints: dict, folders, cfg, out_png, rows: int = 4
     )
 
     cfg = resolve_normals(cfg)
-    data = load_normal_set(folders, int(cfg["crop_size"]), progress)
+    data = load_normal_set(folders, int(cfg["crop_size"]), progress, cfg["margin"])
     pick = np.argsort(-data["wrinkle"].sum(axis=(1, 2)), kind="stable")[: int(rows)]
     preds = {}
     for name in ("base", "full"):

@@ -485,6 +485,7 @@ properties:
         description: "How the displacement maps reach the surface."
         properties:
           method: {type: string, enum: [adaptive, fixed, bump, none], default: "adaptive", description: "adaptive (micropolygon dicing), fixed (subdivision levels), bump (shading only) or none."}
+          bump: {type: boolean, default: true, description: "adaptive and fixed: shade with the maps' bump on the smooth normals (Cycles' displacement and bump) instead of the micropolygons' flat normals, whose facets band the normals pass."}
           dicing_rate: {type: number, minimum: 0.1, maximum: 1000, default: 1.0, description: "Pixels per micropolygon edge (adaptive); at least 0.1, as in Blender."}
           levels: {type: integer, minimum: 0, maximum: 6, default: 2, description: "Subdivision levels (fixed); each level makes four times the faces."}
           scale: {type: number, default: 1.0, description: "Factor on the displacement maps (model units, cm)."}
@@ -661,6 +662,7 @@ properties:
         properties:
           enabled: {type: boolean, default: false, description: "Run the normals experiment (needs the base and full variants)."}
           crop_size: {type: integer, minimum: 16, maximum: 1024, default: 128, description: "Side in pixels of the square face crop (divisible by 2^(levels-1))."}
+          margin: {type: number, minimum: 1.0, maximum: 4.0, default: 1.6, description: "Side of the face crop as a multiple of the landmarks' larger extent (the crop is raised by 15 % of its side for the forehead)."}
           channels:
             type: array
             items: {type: integer, minimum: 1, maximum: 512}
@@ -668,6 +670,8 @@ properties:
             maxItems: 6
             default: [16, 32, 64]
             description: Features per U-Net level (the first at full resolution).
+          batch_norm: {type: boolean, default: false, description: "Batch normalisation after every convolution of the U-Net's blocks."}
+          coords: {type: boolean, default: false, description: "Two more input channels with each pixel's position in the crop (CoordConv)."}
           epochs: {type: integer, minimum: 1, maximum: 10000, default: 40, description: "Training epochs of every U-Net (AdamW, one-cycle schedule)."}
           batch_size: {type: integer, minimum: 1, maximum: 1024, default: 8, description: "Crops per optimisation step."}
           learning_rate: {type: number, exclusiveMinimum: 0, maximum: 1, default: 2.0e-3, description: "Peak learning rate of the one-cycle schedule."}
