@@ -60,10 +60,13 @@ def main(n_images: int = 6, texture_size: int = 1024) -> None:
             write_image(tmp / f"{kind}.{t}.exr", a.astype(np.float32))
         tex[kind] = str(tmp / f"{kind}.<UDIM>.exr")
     cfg = {"resolution": 256, "samples": 16, "denoise": True, "threads": 2}
-    # optional overrides for experiments: BENCH_RENDER_DICING=2 BENCH_RENDER_DENOISE=0
+    # optional overrides for experiments: BENCH_RENDER_DICING=2 BENCH_RENDER_BUMP=0
+    # BENCH_RENDER_DENOISE=0
     # BENCH_RENDER_DENOISE_QUALITY=BALANCED BENCH_RENDER_WORLD_MAP=0
     if os.environ.get("BENCH_RENDER_DICING"):
         cfg["displacement"] = {"dicing_rate": float(os.environ["BENCH_RENDER_DICING"])}
+    if os.environ.get("BENCH_RENDER_BUMP"):  # 0: true displacement without the maps' bump
+        cfg.setdefault("displacement", {})["bump"] = os.environ["BENCH_RENDER_BUMP"] != "0"
     if os.environ.get("BENCH_RENDER_DENOISE_QUALITY"):  # HIGH | BALANCED | FAST
         cfg["denoise_quality"] = os.environ["BENCH_RENDER_DENOISE_QUALITY"]
     if os.environ.get("BENCH_RENDER_WORLD_MAP"):  # 0: Blender's automatic size
