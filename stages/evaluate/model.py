@@ -175,8 +175,9 @@ def read_crops(data: LandmarkSet, arch: dict, boxes: np.ndarray | None = None):
     return crop_frames(data.images, [frames], a["crop_size"], a["grey"])[0], frames
 
 
-def warp_crop(img: np.ndarray, m: np.ndarray, size: int, border: float = 0.0) -> np.ndarray:
-    """``size`` px crop of ``img`` under the similarity ``m`` (2x3, image -> crop, no rotation).
+def warp_crop(img: np.ndarray, m: np.ndarray, size: int) -> np.ndarray:
+    """``size`` px crop of ``img`` under the similarity ``m`` (2x3, image -> crop: one scale
+    ``m[0, 0]`` on both axes, no rotation), zero outside the image.
 
     OpenCV's ``warpAffine`` samples bilinearly whatever the flag (``INTER_AREA`` is a resize
     mode only), so a crop that shrinks the image aliases detail finer than the crop's pixels:
@@ -189,7 +190,7 @@ def warp_crop(img: np.ndarray, m: np.ndarray, size: int, border: float = 0.0) ->
 
     k = float(m[0, 0])
     warp = {"dsize": (size, size), "flags": cv2.INTER_LINEAR,
-            "borderMode": cv2.BORDER_CONSTANT, "borderValue": border}  # fmt: skip
+            "borderMode": cv2.BORDER_CONSTANT, "borderValue": 0}  # fmt: skip
     if k >= 1.0:
         return cv2.warpAffine(img, m, **warp)
     h, w = img.shape[:2]
@@ -200,7 +201,7 @@ def warp_crop(img: np.ndarray, m: np.ndarray, size: int, border: float = 0.0) ->
     m2 = np.array(
         [
             [k / sx, 0.0, k * (0.5 / sx - 0.5) + m[0, 2]],
-            [0.0, float(m[1, 1]) / sy, float(m[1, 1]) * (0.5 / sy - 0.5) + m[1, 2]],
+            [0.0, k / sy, k * (0.5 / sy - 0.5) + m[1, 2]],
         ]
     )
     return cv2.warpAffine(small, m2, **warp)
