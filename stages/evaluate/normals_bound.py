@@ -1,0 +1,225 @@
+"""How much the wrinkles can show in the normals metrics: measured on a finished ablation run.
+
+The ablation asks whether a U-Net trained on wrinkled renders (``full``) predicts the normals of
+wrinkled faces better than one trained without them (``base``). Before reading its tables this
+module measures what the wrinkles can contribute at all, at the crops the U-Nets see:
+
+* **The wrinkles' own normal change.** The ``base`` and ``full`` renders of a held-out image
+  share face, pose, camera and light and differ only by the wrinkle maps, so the angle between
+  their true normals is exactly the normal change the wrinkles make
+  (:func:`wrinkle_normal_change`).
+* **An oracle.** ``base``'s prediction with the true change added at every pixel
+  (:func:`oracle_prediction`): what a model as good as ``base`` that also knew the wrinkles
+  exactly would score. Its gain over ``base`` bounds what any ``full`` model can gain on the
+  mean angular error at this size.
+* **A detail metric.** The correlation of the high-pass parts of the predicted and the true
+  normals on the wrinkle pixels (:func:`detail_correlation`, a Gaussian of ``sigma`` crop
+  pixels, normalised within the face pixels so the background does not leak in): a metric of
+  the high-frequency detail alone, which the mean angular error, dominated by the low-frequency
+  shape error, hides. Given for every variant with the paired interval against ``base``.
+
+Run ``python -m stages.evaluate.normals_bound --configfile config/ablation.yaml
+[--change-sizes 256 384]`` after the ablation (it reads the renders, the real-analog set and
+the trained U-Nets of the run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+__all__ = ["wrinkle_normal_change", "oracle_prediction", "high_pass", "detail_correlation"]
+
+#: The Gaussian of the detail metric's high-pass, in crop pixels.
+DETAIL_SIGMA = 3.0
+
+
+def _unit(n: np.ndarray) -> np.ndarray:
+    n = np.asarray(n, np.float64)
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+
+def wrinkle_normal_change(base_true, full_true, mask) -> dict:
+    """Angles (degrees) between the true normals of paired renders at the ``mask`` pixels.
+
+    Returns
+    -------
+    dict: ``pixels``, ``mean``, ``median``, ``p95`` and ``share_over_1`` / ``share_over_3``
+    (the share of the pixels turned by more than 1 and 3 degrees).
+    """
+    from stages.evaluate.normals import angular_error
+
+    mask = np.asarray(mask, bool)
+    a = angular_error(full_true, base_true)[mask]
+    if not a.size:
+        nan = float("nan")
+        return {"pixels": 0, "mean": nan, "median": nan, "p95": nan,
+                "share_over_1": nan, "share_over_3": nan}  # fmt: skip
+    return {
+        "pixels": int(a.size),
+        "mean": float(a.mean()),
+        "median": float(np.median(a)),
+        "p95": float(np.percentile(a, 95)),
+        "share_over_1": float((a > 1.0).mean()),
+        "share_over_3": float((a > 3.0).mean()),
+    }
+
+
+def oracle_prediction(pred, base_true, full_true) -> np.ndarray:
+    """``pred`` with the true wrinkle change ``full_true - base_true`` added, renormalised."""
+    return _unit(np.asarray(pred, np.float64) + _unit(full_true) - _unit(base_true))
+
+
+def high_pass(normals, mask, sigma: float = DETAIL_SIGMA) -> np.ndarray:
+    """Normals (N, S, S, 3) minus their Gaussian mean over the ``mask`` (N, S, S) pixels.
+
+    A normalised convolution (the blurred masked normals over the blurred mask), so pixels
+    outside the mask do not pull the mean; zero outside the mask. OpenCV's Gaussian blur.
+    """
+    import cv2
+
+    n = np.asarray(normals, np.float32)
+    m = np.asarray(mask, bool)
+    out = np.zeros_like(n)
+    for i in range(len(n)):  # per image: the blur is one call on all three channels
+        w = m[i].astype(np.float32)
+        den = cv2.GaussianBlur(w, (0, 0), float(sigma))
+        num = cv2.GaussianBlur(n[i] * w[..., None], (0, 0), float(sigma))
+        mean = num / np.maximum(den, 1e-6)[..., None]
+        out[i] = np.where(m[i][..., None], n[i] - mean, 0.0)
+    return out
+
+
+def detail_correlation(pred, true, face, wrinkle, sigma: float = DETAIL_SIGMA) -> np.ndarray:
+    """Per image: corr of the high-pass predicted and true normals over the wrinkle pixels.
+
+    The high-pass is taken within the face pixels (:func:`high_pass`); the correlation is the
+    cosine of the stacked x, y, z detail vectors (they have mean zero by construction). NaN for
+    an image without wrinkle pixels or without detail.
+    """
+    hp, ht = high_pass(pred, face, sigma), high_pass(true, face, sigma)
+    w = np.asarray(wrinkle, bool)[..., None]
+    num = (hp * ht * w).sum(axis=(1, 2, 3), dtype=np.float64)
+    den = np.sqrt(
+        (hp * hp * w).sum(axis=(1, 2, 3), dtype=np.float64)
+        * (ht * ht * w).sum(axis=(1, 2, 3), dtype=np.float64)
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / den, np.nan)
+
+
+def _fmt(d: dict) -> str:
+    return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] (n {d['n']})"
+
+
+def _per_image_mean(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    count = mask.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, np.where(mask, err, 0).sum(axis=(1, 2)) / count, np.nan)
+
+
+def _change_line(b: dict, f: dict, size: int) -> tuple[dict, str]:
+    c = wrinkle_normal_change(b["normals"], f["normals"], f["wrinkle"])
+    return c, (
+        f"held-out renders ({len(f['names'])} images, {size} px crops): the wrinkles turn the "
+        f"true normals of the {c['pixels']} wrinkle pixels by {c['mean']:.2f} deg on average "
+        f"(median {c['median']:.2f}, p95 {c['p95']:.2f}; {100 * c['share_over_1']:.1f} % over "
+        f"1 deg, {100 * c['share_over_3']:.1f} % over 3 deg)"
+    )
+
+
+def report(
+    config: dict,
+    variants=("base", "displacement_only", "full"),
+    change_sizes=(),
+    progress=print,
+) -> dict:
+    """Every figure of the module docstring for a finished run of ``config``, printed.
+
+    ``change_sizes``: further crop sizes at which to measure the wrinkles' normal change (the
+    models are tested at the config's ``crop_size`` only).
+    """
+    from stages.evaluate.normals import (
+        angular_error,
+        load_normal_set,
+        load_normals_checkpoint,
+        predict_normals,
+        resolve_normals,
+    )
+    from stages.evaluate.renders import split_shards
+    from stages.evaluate.stats import paired_difference
+    from stages.layout import ANALOG, RESULTS, render_shard
+
+    ev = config.get("evaluate", {})
+    cfg = resolve_normals({k: v for k, v in ev.get("normals", {}).items() if k != "enabled"})
+    count = int(config.get("render_shards", {}).get("count", 2))
+    items = [f"{i}-of-{count}" for i in range(1, count + 1)]
+    _, test = split_shards(items, int(ev.get("test_shards", 1)))
+    size, margin = int(cfg["crop_size"]), cfg["margin"]
+    quiet = lambda *a: None  # noqa: E731
+
+    def held(s: int) -> tuple[dict, dict]:
+        return tuple(load_normal_set([render_shard(v, t) for t in test], s, quiet, margin)
+                     for v in ("base", "full"))  # fmt: skip
+
+    b, f = held(size)
+    change, line = _change_line(b, f, size)
+    progress(line)
+    for s in change_sizes:
+        progress(_change_line(*held(int(s)), int(s))[1])
+    models = {v: load_normals_checkpoint(os.path.join(RESULTS, "normals", v, "model.pt"))[0]
+              for v in variants}  # fmt: skip
+    pb = predict_normals(models["base"], f["images"])
+    po = oracle_prediction(pb, b["normals"], f["normals"])
+    e_base = _per_image_mean(angular_error(pb, f["normals"]), f["wrinkle"])
+    e_oracle = _per_image_mean(angular_error(po, f["normals"]), f["wrinkle"])
+    oracle = paired_difference(e_oracle, e_base)
+    progress(
+        f"mean error on the wrinkle pixels of the held-out full renders: base "
+        f"{np.nanmean(e_base):.2f} deg, oracle (base + the true change) "
+        f"{np.nanmean(e_oracle):.2f}; oracle - base {_fmt(oracle)}"
+    )
+    out = {"change": change, "oracle": oracle, "detail": {}}
+    sets = {"held-out full renders": f,
+            "real_analog": load_normal_set([ANALOG], size, quiet, margin)}  # fmt: skip
+    for name, data in sets.items():
+        corr = {v: detail_correlation(predict_normals(m, data["images"]), data["normals"],
+                                      data["face"], data["wrinkle"]) for v, m in models.items()}  # fmt: skip
+        means = ", ".join(f"{v} {np.nanmean(c):.3f}" for v, c in corr.items())
+        progress(
+            f"{name}: detail correlation on wrinkle pixels (sigma {DETAIL_SIGMA:g} px): {means}"
+        )
+        for v in variants[1:]:
+            d = paired_difference(corr[v], corr["base"])
+            out["detail"][(name, v)] = d
+            progress(f"  {v} - base: {_fmt(d)}")
+    return out
+
+
+def main(argv=None) -> int:
+    import yaml
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--configfile", nargs="+", default=["config/config.yaml"],
+                    help="the run's config files, as given to snakemake (later ones win)")  # fmt: skip
+    ap.add_argument("--change-sizes", nargs="*", type=int, default=[],
+                    help="further crop sizes at which to measure the wrinkles' normal change")  # fmt: skip
+    a = ap.parse_args(argv)
+    from snakemake.utils import update_config  # the merge of snakemake's --configfile
+
+    config: dict = {}
+    for path in dict.fromkeys(["config/config.yaml", *a.configfile]):
+        with open(path, encoding="utf-8") as fh:
+            update_config(config, yaml.safe_load(fh) or {})
+    if not config.get("evaluate", {}).get("normals", {}).get("enabled"):
+        print("evaluate.normals.enabled is off in this config: no normals U-Nets to measure")
+        return 1
+    report(config, change_sizes=a.change_sizes)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
