@@ -95,6 +95,24 @@ def test_wrinkles_survive_cleanup(pipeline):
         assert cleaned >= max(baked - 0.03, 0.75), e
 
 
+def test_wrinkle_residual_is_what_the_correlation_misses(pipeline, tmp_path):
+    from stages.simulate.scores import residual_figure, wrinkle_corr, wrinkle_residual
+
+    results = pipeline / "results"
+    for e in ("surprise", "blink"):
+        res = wrinkle_residual(results, "id000", e)
+        corr = wrinkle_corr(results, "id000", e)
+        assert res["corr"] == pytest.approx(corr, abs=1e-9)
+        assert res["residual_share"] == pytest.approx(1.0 - corr**2, abs=1e-6)
+        assert 0.05 <= res["top5_share"] <= 1.0
+        assert 0.3 < res["gain"] < 1.5, res["gain"]  # the folds arrive at about their depth
+        truth, estimate, residual = res["tiles"][1001]
+        np.testing.assert_allclose(estimate - truth, residual)
+    img = residual_figure(res, tmp_path / "r.png", "id000 blink")
+    assert (tmp_path / "r.png").is_file()
+    assert img.shape[1] == 3 * truth.shape[1] and img.shape[0] > truth.shape[0]
+
+
 def test_wrinkle_maps_hold_each_expressions_wrinkles(pipeline):
     import json
 

@@ -9,9 +9,12 @@ whether each stage kept the signal the next one needs:
   the true wrinkle displacement, after baking or after cleanup.
 * :func:`wrinkle_map_corr`: per expression, the compressed displacement map minus the neutral at
   the texels where that expression holds most of the softmax weight, against its true wrinkles.
+* :func:`wrinkle_residual`: where an expression's displacement departs from its true wrinkles
+  (what the correlation misses), as numbers and as a figure (:func:`residual_figure`).
 * :func:`render_difference`: ``|full - base|`` over head pixels of paired renders.
 
-Run ``python -m stages.simulate.scores [results]`` for a table of every identity.
+Run ``python -m stages.simulate.scores [results] [--residuals DIR]`` for a table of every
+identity (and a residual figure of every expression scan in ``DIR``).
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ __all__ = [
     "wrinkle_corr",
     "wrinkle_map_corr",
     "wrinkle_energy",
+    "wrinkle_residual",
+    "residual_figure",
     "render_difference",
     "score_run",
 ]
@@ -115,6 +120,25 @@ def _region(results, identity, expression, tile) -> np.ndarray:
     return coarse & cov & ncov
 
 
+def _estimate_and_truth(results, identity, expression, stage, tile):
+    """(expression displacement - neutral, true wrinkle displacement, region) of one tile."""
+    folder = {"baked": "textures", "cleaned": "textures_clean"}[stage]
+    region = _region(results, identity, expression, tile)
+    d = _disp(os.path.join(results, folder, identity, expression, f"displacement.{tile}.exr"))
+    if stage == "baked":  # baking alone: against the baked raw neutral (same artefacts)
+        n = _disp(
+            os.path.join(results, "textures", identity, "neutral", f"displacement.{tile}.exr")
+        )
+    else:
+        n = _disp(_clean_neutral(results, identity, "displacement", tile))
+    t = _disp(
+        os.path.join(
+            results, "scans", identity, "truth", expression, f"wrinkle_displacement.{tile}.exr"
+        )
+    )
+    return d - n, t, region
+
+
 def wrinkle_corr(results, identity: str, expression: str, stage: str = "cleaned") -> float:
     """corr(expression displacement - clean neutral, true wrinkle displacement).
 
@@ -122,25 +146,85 @@ def wrinkle_corr(results, identity: str, expression: str, stage: str = "cleaned"
     ``stage`` is ``"baked"`` (``results/textures``, against the baked raw neutral: baking alone)
     or ``"cleaned"`` (``results/textures_clean``, against the clean neutral).
     """
-    folder = {"baked": "textures", "cleaned": "textures_clean"}[stage]
     est, tru = [], []
     for tile in _tiles(results):
-        region = _region(results, identity, expression, tile)
-        d = _disp(os.path.join(results, folder, identity, expression, f"displacement.{tile}.exr"))
-        if stage == "baked":  # baking alone: against the baked raw neutral (same artefacts)
-            n = _disp(
-                os.path.join(results, "textures", identity, "neutral", f"displacement.{tile}.exr")
-            )
-        else:
-            n = _disp(_clean_neutral(results, identity, "displacement", tile))
-        t = _disp(
-            os.path.join(
-                results, "scans", identity, "truth", expression, f"wrinkle_displacement.{tile}.exr"
-            )
-        )
-        est.append((d - n)[region])
+        x, t, region = _estimate_and_truth(results, identity, expression, stage, tile)
+        est.append(x[region])
         tru.append(t[region])
     return _corr(np.concatenate(est), np.concatenate(tru))
+
+
+def wrinkle_residual(results, identity: str, expression: str, stage: str = "cleaned") -> dict:
+    """What of an expression's displacement (minus the neutral) the true wrinkles do not explain.
+
+    Over the texels of :func:`wrinkle_corr`, all tiles together: the estimate ``x`` and the
+    truth ``t`` are centred, ``gain`` is the least-squares scale of ``t`` in ``x`` and the
+    residual is ``x - gain * t`` (so ``residual_share``, its variance over the estimate's, is
+    ``1 - corr**2``). ``top5_share`` is the share of the residual's energy in its largest 5 %
+    of texels: near 0.05 for noise spread over the face, near 1 for a few blobs.
+
+    Returns
+    -------
+    dict: ``gain``, ``corr``, ``residual_share``, ``top5_share`` and ``tiles``, tile ->
+    (scaled truth, estimate, residual) images (centred; zero outside the texels).
+    """
+    parts = {tile: _estimate_and_truth(results, identity, expression, stage, tile)
+             for tile in _tiles(results)}  # fmt: skip
+    x = np.concatenate([p[0][p[2]] for p in parts.values()])
+    t = np.concatenate([p[1][p[2]] for p in parts.values()])
+    xm, tm = x.mean(), t.mean()
+    var_t = float(((t - tm) ** 2).sum())
+    gain = float(((x - xm) * (t - tm)).sum() / var_t) if var_t > 0 else 0.0
+    r = (x - xm) - gain * (t - tm)
+    energy = np.sort(r * r)[::-1]
+    tiles = {}
+    for tile, (xi, ti, region) in parts.items():
+        st = np.where(region, gain * (ti - tm), 0.0)
+        sx = np.where(region, xi - xm, 0.0)
+        tiles[tile] = (st, sx, sx - st)
+    total = float(((x - xm) ** 2).sum())
+    return {
+        "gain": gain,
+        "corr": _corr(x, t),
+        "residual_share": float((r * r).sum() / total) if total > 0 else 0.0,
+        "top5_share": float(energy[: max(1, len(energy) // 20)].sum() / energy.sum())
+        if energy.sum() > 0
+        else 0.0,
+        "tiles": tiles,
+    }
+
+
+def residual_figure(residual: dict, out_png, title: str = "") -> np.ndarray:
+    """Scaled truth | estimate | residual of :func:`wrinkle_residual`, one row per tile.
+
+    Grey is zero; the scale (white and black) is the largest scaled-truth magnitude, the same
+    for the three panels. Writes an 8-bit PNG and returns it.
+    """
+    import cv2
+
+    from stages.imageio import write_image
+
+    rows = []
+    for st, sx, res in residual["tiles"].values():
+        scale = float(np.abs(st).max()) or float(np.abs(sx).max()) or 1.0
+        rows.append(np.hstack([np.clip(0.5 + 0.5 * p / scale, 0.0, 1.0) for p in (st, sx, res)]))
+    img = (np.vstack(rows) * 255.0 + 0.5).astype(np.uint8)
+    img = np.repeat(img[..., None], 3, axis=-1)
+    h = max(24, img.shape[0] // 24)
+    band = np.full((h, img.shape[1], 3), 255, np.uint8)
+    labels = ["true wrinkles (scaled)", "estimate", "residual"]
+    w = img.shape[1] // 3
+    for i, text in enumerate(labels):
+        cv2.putText(band, text, (i * w + 6, int(h * 0.7)), cv2.FONT_HERSHEY_SIMPLEX,
+                    h / 40.0, (0, 0, 0), max(1, h // 24), cv2.LINE_AA)  # fmt: skip
+    if title:  # right-aligned, after the labels
+        fs = h / 48.0
+        (tw, _), _ = cv2.getTextSize(title, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)
+        cv2.putText(band, title, (img.shape[1] - tw - 6, int(h * 0.7)), cv2.FONT_HERSHEY_SIMPLEX,
+                    fs, (80, 80, 80), 1, cv2.LINE_AA)  # fmt: skip
+    img = np.vstack([band, img])
+    write_image(out_png, img / 255.0)  # 8-bit PNG of [0, 1] values
+    return img
 
 
 def wrinkle_energy(results, identity: str, expression: str) -> float:
@@ -266,6 +350,11 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--temperature", type=float, default=0.05, help="wrinkles.temperature of the run"
     )
+    ap.add_argument(
+        "--residuals",
+        metavar="DIR",
+        help="also write DIR/<identity>_<expression>.png: true wrinkles, estimate and residual",
+    )
     args = ap.parse_args(argv)
     scores = score_run(args.results, args.temperature)
     for identity, row in scores.items():
@@ -281,6 +370,16 @@ def main(argv=None) -> int:
                 f"  {e:>10}: corr baked {v['baked']:.3f}, cleaned {v['cleaned']:.3f}{extra}; "
                 f"wrinkle rms {10 * v['energy']:.4f} mm"
             )
+            if args.residuals:
+                res = wrinkle_residual(args.results, identity, e)
+                out = os.path.join(args.residuals, f"{identity}_{e}.png")
+                os.makedirs(args.residuals, exist_ok=True)
+                residual_figure(res, out, f"{identity} {e}")
+                print(
+                    f"  {'':>10}  residual {100 * res['residual_share']:.0f} % of the "
+                    f"estimate's variance, {100 * res['top5_share']:.0f} % of it in the largest "
+                    f"5 % of texels: {out}"
+                )
     return 0
 
 
