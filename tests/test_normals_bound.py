@@ -94,3 +94,82 @@ def test_main_refuses_a_config_without_the_normals_experiment(tmp_path, capsys, 
     cfg.write_text("evaluate:\n  normals: {enabled: false}\n")
     assert main(["--configfile", str(cfg)]) == 1
     assert "evaluate.normals.enabled is off" in capsys.readouterr().out
+
+
+def _write_shard(folder, normals, size=32):
+    """A render shard of flat grey images with the given normal map (every pixel skin with a
+    compression weight of 1): what ``load_normal_set`` reads."""
+    import json
+
+    import pandas as pd
+
+    from stages.imageio import write_image
+
+    folder.mkdir(parents=True)
+    names = []
+    lm = np.stack(np.meshgrid(np.linspace(6, 26, 17), [8.0, 14, 20, 26]), -1).reshape(-1, 2)[:68]
+    for i in range(2):
+        stem = folder / f"{i:06d}"
+        write_image(f"{stem}.png", np.full((size, size, 3), 0.3 + 0.2 * i))
+        write_image(f"{stem}_normal.exr", normals, channels=("N.X", "N.Y", "N.Z"))
+        write_image(f"{stem}_seg.png", np.full((size, size), 1 / 255.0))
+        np.savez(f"{stem}_weights.npz", image=np.ones((size, size, 2), np.float32))
+        (folder / f"{i:06d}_landmarks.json").write_text(json.dumps({"landmarks": lm.tolist()}))
+        names.append(f"{i:06d}.png")
+    pd.DataFrame({"image": names}).to_csv(folder / "metadata.csv", index=False)
+
+
+def test_wrinkle_signal_and_the_report_section_on_paired_shards(tmp_path):
+    """Paired base / full shards whose normals differ by 2 degrees: the change is measured,
+    the oracle costs base nothing, and the normals tables carry the statement."""
+    pytest.importorskip("torch")
+    from stages.evaluate.normals import (
+        evaluate_normals,
+        fit_unet,
+        load_normal_set,
+        save_normals_checkpoint,
+    )
+    from stages.evaluate.normals_bound import wrinkle_signal
+    from stages.report.normals import write_normal_results, write_normals_tables
+
+    size = 32
+    _write_shard(tmp_path / "base" / "2-of-2", _tilted(np.zeros((size, size))).astype(np.float32))
+    _write_shard(
+        tmp_path / "full" / "2-of-2", _tilted(np.full((size, size), 2.0)).astype(np.float32)
+    )
+    cfg = {"crop_size": 16, "channels": [4, 8], "epochs": 2, "batch_size": 2, "threads": 1}
+    data = load_normal_set([tmp_path / "base" / "2-of-2"], 16, lambda *a: None)
+    model, _ = fit_unet(data, cfg, seed=0, progress=lambda *a: None)
+    ckpt = tmp_path / "base.pt"
+    save_normals_checkpoint(ckpt, model)
+    sig = wrinkle_signal([tmp_path / "base" / "2-of-2"], [tmp_path / "full" / "2-of-2"], ckpt, cfg)
+    assert sig["images"] == 2 and sig["change"]["pixels"] > 50
+    assert sig["change"]["mean"] == pytest.approx(2.0, abs=0.05)
+    assert np.isfinite(sig["oracle"]["difference"]["mean"])
+    assert "2.00 deg on average" in sig["sentence"]
+    # a model that predicts the base truth exactly: 2 degrees off the full truth, the oracle 0
+    import torch
+
+    from stages.evaluate.normals_bound import oracle_gain
+
+    class Flat(torch.nn.Module):
+        def forward(self, x):
+            out = torch.zeros(x.shape[0], 3, *x.shape[2:])
+            out[:, 2] = 1.0
+            return out
+
+    full = load_normal_set([tmp_path / "full" / "2-of-2"], 16, lambda *a: None)
+    g = oracle_gain(Flat(), data, full)
+    assert g["base"] == pytest.approx(2.0, abs=0.05) and g["oracle"] < 0.05
+    assert g["difference"]["mean"] == pytest.approx(-2.0, abs=0.05)
+    with pytest.raises(ValueError, match="different images"):
+        oracle_gain(Flat(), data, dict(full, names=["x/1.png", "x/2.png"]))
+    sets = {"renders_base": [tmp_path / "base" / "2-of-2"]}
+    rows, per_image = evaluate_normals(ckpt, sets, cfg, progress=lambda *a: None)
+    write_normal_results("base", rows, per_image, tmp_path / "b.csv", tmp_path / "b_pi.csv")
+    html, md = tmp_path / "normals.html", tmp_path / "normals.md"
+    write_normals_tables([tmp_path / "b.csv"], [tmp_path / "b_pi.csv"], html, md,
+                         progress=lambda *a: None, signal=sig["sentence"])  # fmt: skip
+    text = md.read_text()
+    assert "## What the wrinkles can change" in text and sig["sentence"] in text
+    assert "What the wrinkles can change" in html.read_text()

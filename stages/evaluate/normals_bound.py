@@ -31,7 +31,14 @@ import sys
 
 import numpy as np
 
-__all__ = ["wrinkle_normal_change", "oracle_prediction", "high_pass", "detail_correlation"]
+__all__ = [
+    "wrinkle_normal_change",
+    "oracle_prediction",
+    "oracle_gain",
+    "wrinkle_signal",
+    "high_pass",
+    "detail_correlation",
+]
 
 #: The Gaussian of the detail metric's high-pass, in crop pixels.
 DETAIL_SIGMA = 3.0
@@ -131,6 +138,65 @@ def _change_line(b: dict, f: dict, size: int) -> tuple[dict, str]:
     )
 
 
+def oracle_gain(base_model, base_set: dict, full_set: dict) -> dict:
+    """``base``'s and the oracle's mean errors on the wrinkle pixels of the full renders.
+
+    ``base_set`` and ``full_set`` are :func:`~stages.evaluate.normals.load_normal_set` results
+    of the same held-out images rendered as ``base`` and as ``full``.
+
+    Returns
+    -------
+    dict: ``base`` and ``oracle`` (mean errors over the images, degrees) and ``difference``
+    (oracle - base, :func:`~stages.evaluate.stats.paired_difference`).
+    """
+    from stages.evaluate.normals import angular_error, predict_normals
+    from stages.evaluate.stats import paired_difference
+
+    if list(base_set["names"]) != list(full_set["names"]):  # "<shard>/<image>", paired
+        raise ValueError("oracle_gain: the base and full sets hold different images")
+    truth = full_set["normals"]
+    pb = predict_normals(base_model, full_set["images"])
+    po = oracle_prediction(pb, base_set["normals"], truth)
+    e_base = _per_image_mean(angular_error(pb, truth), full_set["wrinkle"])
+    e_oracle = _per_image_mean(angular_error(po, truth), full_set["wrinkle"])
+    return {
+        "base": float(np.nanmean(e_base)),
+        "oracle": float(np.nanmean(e_oracle)),
+        "difference": paired_difference(e_oracle, e_base),
+    }
+
+
+def wrinkle_signal(base_folders, full_folders, base_checkpoint, cfg: dict) -> dict:
+    """The wrinkles' normal change and the oracle bound on paired held-out shard folders.
+
+    Returns
+    -------
+    dict: ``change`` (:func:`wrinkle_normal_change`), ``oracle`` (:func:`oracle_gain`),
+    ``images``, ``crop_size`` and ``sentence``, a plain statement of both for the report.
+    """
+    from stages.evaluate.normals import load_normal_set, load_normals_checkpoint, resolve_normals
+
+    cfg = resolve_normals(cfg)
+    size, quiet = int(cfg["crop_size"]), (lambda *a: None)
+    b = load_normal_set(base_folders, size, quiet, cfg["margin"])
+    f = load_normal_set(full_folders, size, quiet, cfg["margin"])
+    change = wrinkle_normal_change(b["normals"], f["normals"], f["wrinkle"])
+    oracle = oracle_gain(load_normals_checkpoint(os.fspath(base_checkpoint))[0], b, f)
+    d = oracle["difference"]
+    sentence = (
+        f"On the {len(f['names'])} held-out images, base and full "
+        f"renders share everything but the wrinkles, which turn the true normals of the wrinkle "
+        f"pixels by {change['mean']:.2f} deg on average (95th percentile {change['p95']:.2f}) at "
+        f"{size} px crops. base's prediction with that true change added (an oracle that knows "
+        f"the wrinkles exactly) has a mean error on those pixels of {oracle['oracle']:.2f} deg "
+        f"against base's {oracle['base']:.2f} ({d['mean']:+.2f} [{d['low']:+.2f}, "
+        f"{d['high']:+.2f}]): what a model as good as base gains on this metric by knowing the "
+        "wrinkles."
+    )
+    return {"change": change, "oracle": oracle, "images": len(f["names"]), "crop_size": size,
+            "sentence": sentence}  # fmt: skip
+
+
 def report(
     config: dict,
     variants=("base", "displacement_only", "full"),
@@ -143,7 +209,6 @@ def report(
     models are tested at the config's ``crop_size`` only).
     """
     from stages.evaluate.normals import (
-        angular_error,
         load_normal_set,
         load_normals_checkpoint,
         predict_normals,
@@ -172,15 +237,11 @@ def report(
         progress(_change_line(*held(int(s)), int(s))[1])
     models = {v: load_normals_checkpoint(os.path.join(RESULTS, "normals", v, "model.pt"))[0]
               for v in variants}  # fmt: skip
-    pb = predict_normals(models["base"], f["images"])
-    po = oracle_prediction(pb, b["normals"], f["normals"])
-    e_base = _per_image_mean(angular_error(pb, f["normals"]), f["wrinkle"])
-    e_oracle = _per_image_mean(angular_error(po, f["normals"]), f["wrinkle"])
-    oracle = paired_difference(e_oracle, e_base)
+    oracle = oracle_gain(models["base"], b, f)
     progress(
         f"mean error on the wrinkle pixels of the held-out full renders: base "
-        f"{np.nanmean(e_base):.2f} deg, oracle (base + the true change) "
-        f"{np.nanmean(e_oracle):.2f}; oracle - base {_fmt(oracle)}"
+        f"{oracle['base']:.2f} deg, oracle (base + the true change) {oracle['oracle']:.2f}; "
+        f"oracle - base {_fmt(oracle['difference'])}"
     )
     out = {"change": change, "oracle": oracle, "detail": {}}
     sets = {"held-out full renders": f,

@@ -108,9 +108,13 @@ def normals_tables(metrics: pd.DataFrame, per_image: dict, seed: int = 0):
 
 
 def write_normals_tables(
-    metrics_paths, per_image_paths, html_path, md_path, progress=print
+    metrics_paths, per_image_paths, html_path, md_path, progress=print, signal: str | None = None
 ) -> None:
-    """Read every variant's results and write the tables as HTML and Markdown."""
+    """Read every variant's results and write the tables as HTML and Markdown.
+
+    ``signal``: a statement of what the wrinkles can change on these metrics
+    (:func:`stages.evaluate.normals_bound.wrinkle_signal`), written after the introduction.
+    """
     metrics = pd.concat([pd.read_csv(p) for p in metrics_paths], ignore_index=True)
     per_image = {}
     for p in per_image_paths:
@@ -125,6 +129,10 @@ def write_normals_tables(
         "zero; negative = lower error than base)."
     )
     md, blocks = ["# Normals", "", intro, ""], [(None, intro, None)]
+    if signal:
+        md += ["## What the wrinkles can change", "", signal, ""]
+        blocks.append(("What the wrinkles can change", signal, None))
+        progress(signal)
     for name, (table, paired, sentence) in tables.items():
         md.append(format_markdown(name, table))
         blocks.append((name, "", table))
