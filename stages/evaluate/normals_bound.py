@@ -263,7 +263,9 @@ def report(
 def main(argv=None) -> int:
     import yaml
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m stages.evaluate.normals_bound", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--configfile", nargs="+", default=["config/config.yaml"],
                     help="the run's config files, as given to snakemake (later ones win)")  # fmt: skip
     ap.add_argument("--change-sizes", nargs="*", type=int, default=[],
