@@ -84,20 +84,18 @@ def high_pass(normals, mask, sigma: float = DETAIL_SIGMA) -> np.ndarray:
     """Normals (N, S, S, 3) minus their Gaussian mean over the ``mask`` (N, S, S) pixels.
 
     A normalised convolution (the blurred masked normals over the blurred mask), so pixels
-    outside the mask do not pull the mean; zero outside the mask. OpenCV's Gaussian blur.
+    outside the mask do not pull the mean; zero outside the mask. SciPy's Gaussian filter over
+    the image axes of the whole stack (mirrored borders, as OpenCV's default).
     """
-    import cv2
+    from scipy.ndimage import gaussian_filter
 
     n = np.asarray(normals, np.float32)
-    m = np.asarray(mask, bool)
-    out = np.zeros_like(n)
-    for i in range(len(n)):  # per image: the blur is one call on all three channels
-        w = m[i].astype(np.float32)
-        den = cv2.GaussianBlur(w, (0, 0), float(sigma))
-        num = cv2.GaussianBlur(n[i] * w[..., None], (0, 0), float(sigma))
-        mean = num / np.maximum(den, 1e-6)[..., None]
-        out[i] = np.where(m[i][..., None], n[i] - mean, 0.0)
-    return out
+    w = np.asarray(mask, bool).astype(np.float32)
+    s = float(sigma)
+    den = gaussian_filter(w, (0.0, s, s), mode="mirror")
+    num = gaussian_filter(n * w[..., None], (0.0, s, s, 0.0), mode="mirror")
+    mean = num / np.maximum(den, 1e-6)[..., None]
+    return np.where(w[..., None] > 0, n - mean, 0.0).astype(np.float32)
 
 
 def detail_correlation(pred, true, face, wrinkle, sigma: float = DETAIL_SIGMA) -> np.ndarray:
@@ -122,12 +120,6 @@ def _fmt(d: dict) -> str:
     return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] (n {d['n']})"
 
 
-def _per_image_mean(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    count = mask.sum(axis=(1, 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, np.where(mask, err, 0).sum(axis=(1, 2)) / count, np.nan)
-
-
 def _change_line(b: dict, f: dict, size: int) -> tuple[dict, str]:
     c = wrinkle_normal_change(b["normals"], f["normals"], f["wrinkle"])
     return c, (
@@ -149,7 +141,7 @@ def oracle_gain(base_model, base_set: dict, full_set: dict) -> dict:
     dict: ``base`` and ``oracle`` (mean errors over the images, degrees) and ``difference``
     (oracle - base, :func:`~stages.evaluate.stats.paired_difference`).
     """
-    from stages.evaluate.normals import angular_error, predict_normals
+    from stages.evaluate.normals import normal_metrics, predict_normals
     from stages.evaluate.stats import paired_difference
 
     if list(base_set["names"]) != list(full_set["names"]):  # "<shard>/<image>", paired
@@ -157,8 +149,9 @@ def oracle_gain(base_model, base_set: dict, full_set: dict) -> dict:
     truth = full_set["normals"]
     pb = predict_normals(base_model, full_set["images"])
     po = oracle_prediction(pb, base_set["normals"], truth)
-    e_base = _per_image_mean(angular_error(pb, truth), full_set["wrinkle"])
-    e_oracle = _per_image_mean(angular_error(po, truth), full_set["wrinkle"])
+    face, wrinkle = full_set["face"], full_set["wrinkle"]
+    e_base = normal_metrics(pb, truth, face, wrinkle)["mean_wrinkle"]  # per image, as the tables
+    e_oracle = normal_metrics(po, truth, face, wrinkle)["mean_wrinkle"]
     return {
         "base": float(np.nanmean(e_base)),
         "oracle": float(np.nanmean(e_oracle)),
