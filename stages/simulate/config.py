@@ -1,4 +1,4 @@
-"""Simulator configuration: posed expressions, the identity table, config validation, seeding.
+"""Simulator configuration: the identity table, config validation, seeding.
 
 Every random draw of the simulator comes from :func:`rng`, seeded by the config seed, the
 simulator's stage id, the identity index and a fixed purpose key, so that an identity's files do
@@ -14,57 +14,10 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 
 from stages.errors import InputError
+from stages.facemodel.expressions import DEFAULT_POSED_EXPRESSIONS
 
 #: Stage id mixed into every seed (stable across Python versions: a CRC of the stage name).
 STAGE_ID = zlib.crc32(b"simulate")
-
-#: Posed expressions as blends of ICT/ARKit-named shapes present in the ICT and demo models.
-DEFAULT_POSED_EXPRESSIONS: dict[str, dict[str, float]] = {
-    "surprise": {
-        "browInnerUp_L": 1.0,
-        "browInnerUp_R": 1.0,
-        "browOuterUp_L": 1.0,
-        "browOuterUp_R": 1.0,
-        "eyeWide_L": 0.6,
-        "eyeWide_R": 0.6,
-        "jawOpen": 0.25,
-    },
-    "smile": {
-        "mouthSmile_L": 1.0,
-        "mouthSmile_R": 1.0,
-        "cheekSquint_L": 0.7,
-        "cheekSquint_R": 0.7,
-        "eyeSquint_L": 0.3,
-        "eyeSquint_R": 0.3,
-    },
-    "frown": {
-        "browDown_L": 1.0,
-        "browDown_R": 1.0,
-        "mouthFrown_L": 0.7,
-        "mouthFrown_R": 0.7,
-    },
-    "squint": {
-        "eyeSquint_L": 1.0,
-        "eyeSquint_R": 1.0,
-        "cheekSquint_L": 0.8,
-        "cheekSquint_R": 0.8,
-        "browDown_L": 0.3,
-        "browDown_R": 0.3,
-    },
-    "blink": {"eyeBlink_L": 1.0, "eyeBlink_R": 1.0},
-    "wink_L": {"eyeBlink_L": 1.0, "eyeSquint_L": 0.5, "cheekSquint_L": 0.5, "mouthSmile_L": 0.3},
-    "wink_R": {"eyeBlink_R": 1.0, "eyeSquint_R": 0.5, "cheekSquint_R": 0.5, "mouthSmile_R": 0.3},
-    "disgust": {
-        "noseSneer_L": 1.0,
-        "noseSneer_R": 1.0,
-        "browDown_L": 0.5,
-        "browDown_R": 0.5,
-        "mouthFrown_L": 0.4,
-        "mouthFrown_R": 0.4,
-    },
-    "pucker": {"mouthPucker": 1.0},
-    "mouth_open": {"jawOpen": 1.0},
-}
 
 #: Scan folder of the neutral expression (reserved: no posed expression may use it).
 NEUTRAL = "neutral"
