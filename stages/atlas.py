@@ -16,6 +16,7 @@ from stages.facemodel import FaceModel, load
 from stages.facemodel.surface import rasterize_vertex_values
 from stages.imageio import write_image
 from stages.io import atomic_path, write_text
+from stages.panels import colour_bar
 from stages.tension import TensionParams, tension, weights
 from stages.uvraster import tension_preview
 
@@ -61,8 +62,6 @@ def preview_image(model: FaceModel, compression, expansion, size: int, gain: flo
     ``gain`` multiplies the weights for display (clipped to 1): expression tension is often
     a few percent, which would otherwise be nearly black.
     """
-    from stages.report.panels import colour_bar
-
     values = np.clip(gain * np.stack([compression, expansion], 1), 0.0, 1.0)
     tiles = rasterize_vertex_values(model, values, size)
     panels = np.concatenate(

@@ -32,13 +32,16 @@ import json
 import os
 import zlib
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from stages.errors import InputError
 from stages.imageio import read_image, write_image, write_preview_png
-from stages.io import write_text
+from stages.io import sha256, staged_writes, write_text
+from stages.layout import MAP_NAMES
+from stages.panels import colour_bar, grid, panel
 
 __all__ = [
     "STAGE_ID",
@@ -48,6 +51,7 @@ __all__ = [
     "select_sources",
     "graft",
     "run_select_source",
+    "GraftFiles",
     "run_graft",
 ]
 
@@ -252,27 +256,12 @@ def run_select_source(
     return doc
 
 
-def run_graft(
-    target: str,
-    selection,
-    target_neutral: Mapping,
-    source_neutral: Mapping,
-    source_maps: Mapping,
-    outputs: Mapping,
-    manifest,
-    preview,
-    *,
-    source_manifest=None,
-    preview_size: int = 256,
-    progress=print,
-) -> dict:
-    """Graft the source's wrinkle maps onto the target and write the four maps.
+@dataclass(frozen=True)
+class GraftFiles:
+    """The files of one graft.
 
     Parameters
     ----------
-    target : str
-    selection : path or dict
-        The JSON of :func:`run_select_source` (or its content).
     target_neutral, source_neutral : dict with ``albedo`` and ``displacement``, each a dict of
         tile -> path (clean neutral textures).
     source_maps : dict of map name -> dict of tile -> path
@@ -281,19 +270,19 @@ def run_graft(
     manifest, preview : path
     source_manifest : path, optional
         The source's wrinkle ``manifest.json``: its parameters are copied into the target's.
-    preview_size : int
-    progress : callable
-
-    Returns
-    -------
-    dict
-        The manifest.
     """
-    from stages.io import sha256, staged_writes
-    from stages.layout import MAP_NAMES
-    from stages.report.panels import colour_bar, grid, panel
 
-    progress = progress or (lambda *_: None)
+    target_neutral: Mapping
+    source_neutral: Mapping
+    source_maps: Mapping
+    outputs: Mapping
+    manifest: object
+    preview: object
+    source_manifest: object = None
+
+
+def _read_selection(selection, target: str) -> dict:
+    """The selection of :func:`run_select_source` for ``target`` (a path or its content)."""
     sel_path = None
     if not isinstance(selection, Mapping):
         sel_path = os.fspath(selection)
@@ -304,40 +293,96 @@ def run_graft(
             raise InputError(f"cannot read the graft selection ({exc})", sel_path) from exc
     if selection.get("target", target) != target:
         raise InputError(f"selection is for {selection.get('target')!r}, not {target!r}", sel_path)
-    source = selection["source"]
-    tiles = sorted(target_neutral["albedo"])
-    inputs = []
-    params = None
-    if source_manifest is not None:
-        try:
-            with open(source_manifest, encoding="utf-8") as fh:
-                src_doc = json.load(fh)
-        except (OSError, ValueError) as exc:
-            raise InputError(f"cannot read ({exc})", source_manifest) from exc
-        params = {
-            k: src_doc.get(k) for k in ("expressions", "temperature", "tension_params", "formula")
-        }
-        inputs.append(os.fspath(source_manifest))
+    return selection
+
+
+def _source_parameters(source_manifest) -> dict | None:
+    """The wrinkle parameters of the source's manifest, or None without one."""
+    if source_manifest is None:
+        return None
+    try:
+        with open(source_manifest, encoding="utf-8") as fh:
+            src_doc = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read ({exc})", source_manifest) from exc
+    return {k: src_doc.get(k) for k in ("expressions", "temperature", "tension_params", "formula")}
+
+
+def _graft_tiles(files: GraftFiles, tiles: list, stage, inputs: list) -> dict:
+    """Graft and write every tile's four maps, one tile after another.
+
+    ``inputs`` receives every path read; returns the preview images of the first tile's
+    compressed albedo (``source map``, ``difference``, ``result``).
+    """
     previews = {}
+    for t in tiles:  # one tile after another
+        for kind, channels, clip in (("albedo", 3, (0.0, 1.0)), ("displacement", 1, None)):
+            tn_path = files.target_neutral[kind][t]
+            tn = read_image(tn_path, channels=channels)
+            size = tn.shape[:2]
+            sn_path = files.source_neutral[kind][t]
+            sn = read_image(sn_path, channels=channels, size=size)
+            inputs += [os.fspath(tn_path), os.fspath(sn_path)]
+            for m in MAP_NAMES:
+                if not m.endswith(kind):
+                    continue
+                sm_path = files.source_maps[m][t]
+                sm = read_image(sm_path, channels=channels, size=size)
+                inputs.append(os.fspath(sm_path))
+                out = graft(tn, sn, sm, clip)
+                write_image(stage(files.outputs[m][t]), out)
+                if m == "compressed_albedo" and t == tiles[0]:
+                    previews = {"source map": sm, "difference": sm - sn, "result": out}
+    return previews
+
+
+def _graft_preview(previews: dict, source: str, target: str, preview_size: int) -> np.ndarray:
+    """The preview: the source's compressed albedo, the difference it adds, the result."""
+    diff = previews["difference"]
+    scale = max(float(np.abs(diff).max()), 1e-6)
+    rows = [
+        [
+            (f"{source} compressed albedo", panel(previews["source map"], preview_size)),
+            ("difference", panel(diff.mean(axis=2), preview_size, "signed", scale)),
+            (f"{target} result", panel(previews["result"], preview_size)),
+        ]
+    ]
+    bar = colour_bar("signed", scale, "(albedo)", width=preview_size)
+    return grid(rows, [bar])
+
+
+def run_graft(
+    target: str, selection, files: GraftFiles, *, preview_size: int = 256, progress=print
+) -> dict:
+    """Graft the source's wrinkle maps onto the target and write the four maps.
+
+    Parameters
+    ----------
+    target : str
+    selection : path or dict
+        The JSON of :func:`run_select_source` (or its content).
+    files : GraftFiles
+        The target's and source's clean neutrals, the source's maps and manifest, the target's
+        four maps, manifest and preview.
+    preview_size : int
+    progress : callable
+
+    Returns
+    -------
+    dict
+        The manifest.
+    """
+    progress = progress or (lambda *_: None)
+    selection = _read_selection(selection, target)
+    source = selection["source"]
+    tiles = sorted(files.target_neutral["albedo"])
+    inputs = []
+    params = _source_parameters(files.source_manifest)
+    if files.source_manifest is not None:
+        inputs.append(os.fspath(files.source_manifest))
+    outputs = files.outputs
     with staged_writes() as stage:
-        for t in tiles:  # one tile after another
-            for kind, channels, clip in (("albedo", 3, (0.0, 1.0)), ("displacement", 1, None)):
-                tn_path = target_neutral[kind][t]
-                tn = read_image(tn_path, channels=channels)
-                size = tn.shape[:2]
-                sn_path = source_neutral[kind][t]
-                sn = read_image(sn_path, channels=channels, size=size)
-                inputs += [os.fspath(tn_path), os.fspath(sn_path)]
-                for m in MAP_NAMES:
-                    if not m.endswith(kind):
-                        continue
-                    sm_path = source_maps[m][t]
-                    sm = read_image(sm_path, channels=channels, size=size)
-                    inputs.append(os.fspath(sm_path))
-                    out = graft(tn, sn, sm, clip)
-                    write_image(stage(outputs[m][t]), out)
-                    if m == "compressed_albedo" and t == tiles[0]:
-                        previews = {"source map": sm, "difference": sm - sn, "result": out}
+        previews = _graft_tiles(files, tiles, stage, inputs)
         doc = {
             "identity": target,
             "source": f"grafted-from {source}",
@@ -355,17 +400,9 @@ def run_graft(
             },  # fmt: skip
             "inputs": {p: sha256(p) for p in dict.fromkeys(inputs)},
         }
-        diff = previews["difference"]
-        scale = max(float(np.abs(diff).max()), 1e-6)
-        rows = [
-            [
-                (f"{source} compressed albedo", panel(previews["source map"], preview_size)),
-                ("difference", panel(diff.mean(axis=2), preview_size, "signed", scale)),
-                (f"{target} result", panel(previews["result"], preview_size)),
-            ]
-        ]
-        bar = colour_bar("signed", scale, "(albedo)", width=preview_size)
-        write_preview_png(stage(preview), grid(rows, [bar]))
-        write_text(stage(manifest), json.dumps(doc, indent=2, sort_keys=True) + "\n")
+        write_preview_png(
+            stage(files.preview), _graft_preview(previews, source, target, preview_size)
+        )
+        write_text(stage(files.manifest), json.dumps(doc, indent=2, sort_keys=True) + "\n")
     progress(f"{target}: grafted wrinkle maps from {source} ({len(tiles)} tiles)")
     return doc

@@ -98,7 +98,12 @@ class Ctx:
         return files
 
     def aggregate(self, files, temperature=0.05, existing=True):
-        from stages.wrinkles import run_aggregate, wrinkle_map_paths
+        from stages.wrinkles import (
+            AggregateFiles,
+            AggregateSettings,
+            run_aggregate,
+            wrinkle_map_paths,
+        )
 
         outdir = self.out / "wrinkles"
         maps = {m: {t: Path(p) for t, p in by.items()}
@@ -111,14 +116,15 @@ class Ctx:
                 p.write_bytes(b"earlier output " + p.name.encode())
 
         def call():
-            run_aggregate(
+            agg = AggregateFiles(
                 {"smile": {1001: files["tension"]}},
                 {"smile": {1001: files["albedo"]}},
                 {"smile": {1001: files["displacement"]}},
                 {1001: self.clean_dir / "albedo.1001.exr"},
                 {1001: self.clean_dir / "displacement.1001.exr"},
-                maps, manifest, preview, temperature=temperature, progress=lambda *_: None,
+                maps, manifest, preview,
             )  # fmt: skip
+            run_aggregate(agg, AggregateSettings(temperature=temperature), progress=lambda *_: None)
 
         return call, outs
 
@@ -155,21 +161,21 @@ class Ctx:
         return Path(path)
 
     def tension_maps(self, neutral_npz, expr_npz):
-        from stages.wrinkles import run_tension_maps, tension_map_paths
+        from stages.wrinkles import TensionMapSettings, run_tension_maps, tension_map_paths
 
         outs_map = tension_map_paths(self.out / "tm", ["smile"], [1001])
         outs = [p for m in outs_map.values() for p in m.values()]
 
         def call():
             run_tension_maps(
-                self.model, neutral_npz, {"smile": expr_npz}, outs_map, size=S,
-                progress=lambda *_: None,
+                self.model, neutral_npz, {"smile": expr_npz}, outs_map,
+                TensionMapSettings(size=S), progress=lambda *_: None,
             )  # fmt: skip
 
         return call, outs
 
     def graft(self, selection):
-        from stages.graft import run_graft
+        from stages.graft import GraftFiles, run_graft
         from stages.wrinkles import wrinkle_map_paths
 
         neutral = {
@@ -184,10 +190,8 @@ class Ctx:
         outs += [self.out / "g" / "manifest.json", self.out / "g" / "preview.png"]
 
         def call():
-            run_graft(
-                "cy", selection, neutral, neutral, source_maps, maps, outs[-2], outs[-1],
-                progress=lambda *_: None,
-            )  # fmt: skip
+            files = GraftFiles(neutral, neutral, source_maps, maps, outs[-2], outs[-1])
+            run_graft("cy", selection, files, progress=lambda *_: None)
 
         return call, outs
 

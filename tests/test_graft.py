@@ -10,6 +10,7 @@ import pytest
 
 from stages.errors import InputError
 from stages.graft import (
+    GraftFiles,
     graft,
     graft_rng,
     mse_table,
@@ -23,6 +24,9 @@ from stages.simulate import DEFAULT_POSED_EXPRESSIONS, load_truth, simulate_iden
 from stages.tension import TensionParams
 from stages.wrinkles import (
     MAP_NAMES,
+    AggregateFiles,
+    AggregateSettings,
+    TensionMapSettings,
     run_aggregate,
     run_tension_maps,
     tension_map_paths,
@@ -61,16 +65,18 @@ def lib(demo_model, tmp_path_factory):
             np.savez(reg / f"{s}.npz", vertices=load_truth(d, s)["vertices"])
         tmaps = tension_map_paths(root / "tension_maps" / name, EXPRS, tiles)
         run_tension_maps(demo_model, reg / "neutral.npz", {e: reg / f"{e}.npz" for e in EXPRS},
-                         tmaps, tension_params=params, size=SIZE, **QUIET)  # fmt: skip
+                         tmaps, TensionMapSettings(tension_params=params, size=SIZE),
+                         **QUIET)  # fmt: skip
         truth = {e: load_truth(d, e)["paths"] for e in EXPRS}
         wdir = root / "wrinkles" / name
-        run_aggregate(
+        files = AggregateFiles(
             tmaps, {e: truth[e]["albedo"] for e in EXPRS},
             {e: truth[e]["displacement"] for e in EXPRS}, _clean(d, "albedo", tiles),
             _clean(d, "displacement", tiles), wrinkle_map_paths(wdir, tiles),
-            wdir / "manifest.json", wdir / "preview.png", temperature=0.05, identity=name,
-            tension_params=params, **QUIET,
+            wdir / "manifest.json", wdir / "preview.png",
         )  # fmt: skip
+        settings = AggregateSettings(temperature=0.05, identity=name, tension_params=params)
+        run_aggregate(files, settings, **QUIET)
     # coarse mask: a soft ellipse over the middle of the tile (values in [0, 1])
     yy, xx = np.mgrid[0:SIZE, 0:SIZE] / SIZE
     mask = np.clip(1.5 - 4 * ((xx - 0.5) ** 2 + (yy - 0.55) ** 2) / 0.3, 0, 1)
@@ -163,13 +169,13 @@ def test_run_graft_texel_for_texel(lib, tmp_path):
     src_maps = wrinkle_map_paths(root / "wrinkles" / source, tiles)
     outdir = tmp_path / "wrinkles" / target
     outputs = wrinkle_map_paths(outdir, tiles)
-    man = run_graft(
-        target, sel_path,
+    files = GraftFiles(
         {"albedo": _clean(td, "albedo", tiles), "displacement": _clean(td, "displacement", tiles)},
         {"albedo": _clean(sd, "albedo", tiles), "displacement": _clean(sd, "displacement", tiles)},
         src_maps, outputs, outdir / "manifest.json", outdir / "preview.png",
-        source_manifest=root / "wrinkles" / source / "manifest.json", **QUIET,
+        source_manifest=root / "wrinkles" / source / "manifest.json",
     )  # fmt: skip
+    man = run_graft(target, sel_path, files, **QUIET)
     for m in MAP_NAMES:
         kind = m.split("_")[1]
         for t in tiles:

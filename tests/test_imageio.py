@@ -467,7 +467,7 @@ def test_background_writer_names_channels(tmp_path):
 
 def test_tension_maps_are_named_data(demo_model, tmp_path):
     """results/tension_maps EXRs: channels compression, expansion (no colour space)."""
-    from stages.wrinkles import run_tension_maps, tension_map_paths
+    from stages.wrinkles import TensionMapSettings, run_tension_maps, tension_map_paths
 
     w = np.zeros(len(demo_model.expression_names))
     w[demo_model.expression_index("jawOpen")] = 1.0
@@ -479,7 +479,7 @@ def test_tension_maps_are_named_data(demo_model, tmp_path):
         tmp_path / "neutral.npz",
         {"open": tmp_path / "open.npz"},
         outs,
-        size=16,
+        TensionMapSettings(size=16),
         progress=lambda *_: None,
     )
     for path in outs["open"].values():

@@ -21,6 +21,9 @@ from stages.tension import TensionParams
 from stages.wrinkles import (
     MAP_NAMES,
     TENSION_LISTING,
+    AggregateFiles,
+    AggregateSettings,
+    TensionMapSettings,
     aggregate,
     mapped_expressions,
     run_aggregate,
@@ -224,8 +227,8 @@ def files(ident, demo_model, tmp_path_factory):
     tmaps = tension_map_paths(out / "tension_maps", SCANS, tiles)
     run_tension_maps(
         demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS}, tmaps,
-        tension_params=PARAMS.as_dict(), reference_texture=ident["dir"] / "truth" /
-        "neutral" / f"albedo.{tiles[0]}.exr", **QUIET,
+        TensionMapSettings(tension_params=PARAMS.as_dict(), reference_texture=ident["dir"] /
+                           "truth" / "neutral" / f"albedo.{tiles[0]}.exr"), **QUIET,
     )  # fmt: skip
     truth = {s: load_truth(ident["dir"], s)["paths"] for s in SCANS}
     kw = {
@@ -246,11 +249,21 @@ def files(ident, demo_model, tmp_path_factory):
     }
     wdir = out / "wrinkles" / "id000"
     outputs = wrinkle_map_paths(wdir, tiles)
-    doc = run_aggregate(
-        outputs=outputs, manifest=wdir / "manifest.json", preview=wdir / "preview.png", **kw,
-        **QUIET,
-    )  # fmt: skip
+    doc = _run_aggregate(kw, outputs, wdir / "manifest.json", wdir / "preview.png")
     return {"out": out, "tmaps": tmaps, "kw": kw, "outputs": outputs, "wdir": wdir, "doc": doc}
+
+
+def _run_aggregate(kw, outputs, manifest, preview):
+    """:func:`run_aggregate` on the files and settings of ``kw`` (the fixture's keywords)."""
+    files = {k: kw[k] for k in _FILE_KEYS}
+    settings = {k: v for k, v in kw.items() if k not in _FILE_KEYS}
+    files = AggregateFiles(**files, outputs=outputs, manifest=manifest, preview=preview)
+    return run_aggregate(files, AggregateSettings(**settings), **QUIET)
+
+
+_FILE_KEYS = (
+    "tension_maps", "expr_albedo", "expr_displacement", "neutral_albedo", "neutral_displacement"
+)  # fmt: skip
 
 
 def test_run_tension_maps_matches_in_memory(files, ident):
@@ -304,8 +317,9 @@ def test_bad_inputs_name_the_file(files, tmp_path, problem):
     kw["expr_albedo"]["frown"] = {t: bad}
     outputs = wrinkle_map_paths(tmp_path / "w", [t])
     with pytest.raises(InputError) as err:
-        run_aggregate(outputs=outputs, manifest=tmp_path / "w" / "manifest.json",
-                      preview=tmp_path / "w" / "preview.png", **kw, **QUIET)  # fmt: skip
+        _run_aggregate(
+            kw, outputs, tmp_path / "w" / "manifest.json", tmp_path / "w" / "preview.png"
+        )
     assert str(bad) in str(err.value)
     assert not (tmp_path / "w").exists() or not os.listdir(tmp_path / "w")
 
@@ -315,7 +329,8 @@ def test_bad_registered_mesh(demo_model, tmp_path, ident):
     np.savez(tmp_path / "bad.npz", vertices=ident["verts"]["neutral"][:-1])
     with pytest.raises(InputError, match="bad.npz"):
         run_tension_maps(demo_model, tmp_path / "neutral.npz", {"x": tmp_path / "bad.npz"},
-                         tension_map_paths(tmp_path, ["x"], [1001]), size=32, **QUIET)  # fmt: skip
+                         tension_map_paths(tmp_path, ["x"], [1001]), TensionMapSettings(size=32),
+                         **QUIET)  # fmt: skip
 
 
 def test_gate_flagged_expression_gets_no_map(ident, demo_model, tmp_path):
@@ -333,8 +348,9 @@ def test_gate_flagged_expression_gets_no_map(ident, demo_model, tmp_path):
     listing = tmp_path / "tension_maps" / TENSION_LISTING
     summary = run_tension_maps(
         demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS},
-        tension_map_paths(tmp_path / "tension_maps", SCANS, tiles), size=SIZE,
-        tension_params=PARAMS.as_dict(), listing=listing, progress=lines.append,
+        tension_map_paths(tmp_path / "tension_maps", SCANS, tiles),
+        TensionMapSettings(size=SIZE, tension_params=PARAMS.as_dict()), listing=listing,
+        progress=lines.append,
     )  # fmt: skip
     kept = [s for s in SCANS if s != "smile"]
     assert summary["expressions"] == kept and summary["excluded"] == {"smile": ["scale_ratio"]}
@@ -351,8 +367,8 @@ def test_gate_flagged_expression_gets_no_map(ident, demo_model, tmp_path):
     lines.clear()
     summary = run_tension_maps(
         demo_model, reg / "neutral.npz", {s: reg / f"{s}.npz" for s in SCANS},
-        tension_map_paths(tmp_path / "t2", SCANS, tiles), size=SIZE, listing=tmp_path / "t2" /
-        TENSION_LISTING, progress=lines.append,
+        tension_map_paths(tmp_path / "t2", SCANS, tiles), TensionMapSettings(size=SIZE),
+        listing=tmp_path / "t2" / TENSION_LISTING, progress=lines.append,
     )  # fmt: skip
     assert summary["expressions"] == list(SCANS) and summary["excluded"] == {}
     assert any("every expression registration failed" in ln for ln in lines)

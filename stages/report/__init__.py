@@ -2,7 +2,6 @@
 
 * :mod:`stages.report.tables` -- one table per test set (CSV and Markdown), models as rows.
 * :mod:`stages.report.plots` -- cumulative error distribution (CED) curves drawn with OpenCV.
-* :mod:`stages.report.panels` -- labelled texture panels and grids (the stages' previews).
 * :mod:`stages.report.figures` -- labelled mosaics of the stage previews (tension atlas,
   wrinkle maps, grafting, base vs full contact sheets) for the Snakemake HTML report.
 """

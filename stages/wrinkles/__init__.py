@@ -21,12 +21,17 @@ from .rows import ArrayRows, ImageStack, image_header
 from .run import (
     FORMULA,
     MAP_NAMES,
-    TENSION_LISTING,
-    mapped_expressions,
+    AggregateFiles,
+    AggregateSettings,
     run_aggregate,
+    wrinkle_map_paths,
+)
+from .tension_run import (
+    TENSION_LISTING,
+    TensionMapSettings,
+    mapped_expressions,
     run_tension_maps,
     tension_map_paths,
-    wrinkle_map_paths,
 )
 
 __all__ = [
@@ -34,6 +39,8 @@ __all__ = [
     "FORMULA",
     "MAP_NAMES",
     "TENSION_LISTING",
+    "AggregateFiles",
+    "AggregateSettings",
     "ArrayRows",
     "ImageStack",
     "aggregate",
@@ -46,6 +53,7 @@ __all__ = [
     "softmax_weights",
     "tension_map_paths",
     "tension_maps",
+    "TensionMapSettings",
     "iter_tension_maps",
     "UVSampler",
     "vertex_weights",

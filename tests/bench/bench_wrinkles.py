@@ -112,12 +112,12 @@ def case_io(a):
 
 def aggregate_from_paths(paths: dict, out, **kwargs) -> None:
     """``run_aggregate`` on the files of :func:`_write_inputs`, outputs under ``out``."""
-    from stages.wrinkles import run_aggregate, wrinkle_map_paths
+    from stages.wrinkles import AggregateFiles, AggregateSettings, run_aggregate, wrinkle_map_paths
 
     def tiles(d):
         return {int(k): v for k, v in d.items()}
 
-    run_aggregate(
+    files = AggregateFiles(
         {e: tiles(v) for e, v in paths["tension"].items()},
         {e: tiles(v) for e, v in paths["albedo"].items()},
         {e: tiles(v) for e, v in paths["displacement"].items()},
@@ -126,10 +126,8 @@ def aggregate_from_paths(paths: dict, out, **kwargs) -> None:
         wrinkle_map_paths(out, [1001]),
         os.path.join(out, "manifest.json"),
         os.path.join(out, "preview.png"),
-        temperature=0.05,
-        progress=lambda *_: None,
-        **kwargs,
     )
+    run_aggregate(files, AggregateSettings(temperature=0.05, **kwargs), progress=lambda *_: None)
 
 
 def case_raster(a):

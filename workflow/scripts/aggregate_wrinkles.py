@@ -8,6 +8,8 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 from stages.logs import stage_run  # noqa: E402
 from stages.wrinkles import (  # noqa: E402
     TENSION_LISTING,
+    AggregateFiles,
+    AggregateSettings,
     mapped_expressions,
     run_aggregate,
     tension_map_paths,
@@ -23,7 +25,7 @@ with stage_run(sm.log[0], job=sm) as progress:
     tiles = sorted(sm.params.clean_albedo)
     cleaned = {k: {e: sm.params.cleaned[k][e] for e in expressions} for k in sm.params.cleaned}
     wr = sm.params.wrinkles
-    run_aggregate(
+    files = AggregateFiles(
         tension_map_paths(sm.input.tension_maps, expressions, tiles),
         cleaned["albedo"],
         cleaned["displacement"],
@@ -32,11 +34,13 @@ with stage_run(sm.log[0], job=sm) as progress:
         wrinkle_map_paths(os.path.dirname(sm.output.manifest), tiles),
         sm.output.manifest,
         sm.output.preview,
+    )
+    settings = AggregateSettings(
         temperature=wr["temperature"],
         identity=identity,
         tension_params=sm.params.tension,
         block_rows=wr["block_rows"],
         threads=sm.threads,
         preview_size=wr["preview_size"],
-        progress=progress,
     )
+    run_aggregate(files, settings, progress=progress)

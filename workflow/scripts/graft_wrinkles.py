@@ -5,7 +5,7 @@ import sys
 
 sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
 
-from stages.graft import run_graft  # noqa: E402
+from stages.graft import GraftFiles, run_graft  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
 from stages.wrinkles import wrinkle_map_paths  # noqa: E402
 
@@ -16,9 +16,7 @@ with stage_run(sm.log[0], job=sm) as progress:
     def per_tile(files):
         return dict(zip(tiles, files, strict=True))
 
-    run_graft(
-        sm.wildcards.identity,
-        sm.input.selection,
+    files = GraftFiles(
         {
             "albedo": per_tile(sm.input.target_albedo),
             "displacement": per_tile(sm.input.target_displacement),
@@ -32,5 +30,5 @@ with stage_run(sm.log[0], job=sm) as progress:
         sm.output.manifest,
         sm.output.preview,
         source_manifest=sm.input.source_manifest,
-        progress=progress,
     )
+    run_graft(sm.wildcards.identity, sm.input.selection, files, progress=progress)

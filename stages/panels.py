@@ -1,6 +1,9 @@
 """Labelled preview panels of textures: one panel per texture, a grid of labelled rows.
 
-Used by the stages' preview figures (wrinkle maps, grafting); light to import (NumPy, OpenCV).
+The image-panel primitives of the stages' preview figures (wrinkle maps, grafting, the tension
+atlas) and of the report: a low-level module that imports only NumPy, OpenCV and
+:mod:`stages.imageio`. Tension maps are coloured by the caller
+(:func:`stages.uvraster.tension_preview`) and shown as ``rgb`` panels.
 """
 
 from __future__ import annotations
@@ -9,21 +12,18 @@ import cv2
 import numpy as np
 
 from stages.imageio import srgb_to_linear
-from stages.uvraster import tension_preview
 
 
 def panel(image, size: int, kind: str = "rgb", scale: float | None = None) -> np.ndarray:
     """A linear RGB preview panel ``(size, size, 3)`` of one texture.
 
     kind ``rgb``: shown as is; ``signed``: grey 0.5 at zero, ``+-scale`` at white/black
-    (``scale`` default max |value|); ``tension``: (H, W, 2) compression red, expansion green.
+    (``scale`` default max |value|).
     """
     img = np.asarray(image, dtype=np.float32)
     if img.ndim == 2:
         img = img[..., None]
-    if kind == "tension":
-        img = tension_preview(img[..., 0], img[..., 1])
-    elif kind == "signed":
+    if kind == "signed":
         s = scale if scale else max(float(np.abs(img).max()), 1e-12)
         img = srgb_to_linear(np.clip(0.5 + 0.5 * img[..., :1] / s, 0.0, 1.0))
     if img.shape[2] == 1:
