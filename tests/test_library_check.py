@@ -17,9 +17,9 @@ import sys
 import numpy as np
 import pytest
 
-from stages.config import library_rows
 from stages.errors import InputError
 from stages.landmarks import IBUG_GROUPS
+from stages.library import library_rows
 from stages.register.check import check_library, main
 from tests.conftest import ROOT
 

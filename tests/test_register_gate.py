@@ -20,7 +20,7 @@ import pytest
 
 from stages.errors import InputError
 from stages.imageio import read_image, write_image
-from stages.landmarks import IBUG_GROUPS, IBUG_MIRROR, diagnose_order, point_name
+from stages.landmarks import IBUG_GROUPS, IBUG_MIRROR, point_name
 from stages.mesh import Mesh, read_mesh, write_mesh
 from stages.register import read_registration, register_scan, run_register
 from stages.register.gate import (
@@ -31,6 +31,7 @@ from stages.register.gate import (
     check_on_fail,
     pose_metrics,
 )
+from stages.register.landmark_order import diagnose_order
 from stages.register.rigid import Similarity
 from stages.register.run import json_safe
 from stages.schema import defaults

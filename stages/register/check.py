@@ -17,24 +17,24 @@ import os
 import sys
 
 from stages.errors import InputError
+from stages.facemodel.demo import build_demo_model
+from stages.facemodel.model import load
+from stages.library import library_rows
+
+from .gate import _landmark_fit, check_gate
+from .landmark_order import diagnose_order
+from .phases import bbox_diagonal
+from .scan import load_scan
 
 
 def _model(spec: str):
     if spec == "demo":
-        from stages.facemodel.demo import build_demo_model
-
         return build_demo_model()
-    from stages.facemodel.model import load
-
     return load(spec)
 
 
 def _landmark_problems(model, scan, gate: dict) -> list[InputError]:
     """The rigid-stage landmark check and the declared unit, against the model's landmarks."""
-    from stages.landmarks import diagnose_order
-    from stages.register.gate import _landmark_fit
-    from stages.register.phases import bbox_diagonal
-
     base = model.template[model.landmarks]
     diag = bbox_diagonal(model.template[model.regions["face"]])
     similarity, residual = _landmark_fit(base, scan.landmarks, diag)
@@ -69,10 +69,6 @@ def check_library(root, model=None, progress=print) -> list[InputError]:
     progress : callable
         Receives one line per scan checked.
     """
-    from stages.config import library_rows
-    from stages.register.gate import check_gate
-    from stages.register.scan import load_scan
-
     root = os.fspath(root)
     problems: list[InputError] = []
     rows = library_rows(root, problems)

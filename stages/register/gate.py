@@ -25,9 +25,9 @@ The checks (distances are percentages of the model's face bounding-box diagonal)
     identity's registered neutral) onto ``landmarks.json``, at most
     ``max_rigid_landmark_residual_percent``; a wrong label order fails here, before the fit,
     and the message names the worst points and what fits instead (the mirror order, whole
-    groups moved, shifted labels: :func:`stages.landmarks.diagnose_order`). After the fit:
-    the RMS landmark distance left by a landmarks-only similarity (Umeyama) of the fitted
-    mesh's 68 landmarks onto ``landmarks.json``, at most
+    groups moved, shifted labels: :func:`stages.register.landmark_order.diagnose_order`).
+    After the fit: the RMS landmark distance left by a landmarks-only similarity (Umeyama) of
+    the fitted mesh's 68 landmarks onto ``landmarks.json``, at most
     ``max_landmark_residual_percent``. Landmarks in another label order, mirrored or from
     another scan cannot be brought onto the fitted face by any similarity.
 ``face_coverage``
@@ -167,10 +167,10 @@ def _landmark_fit(src: np.ndarray, dst: np.ndarray, diag: float) -> tuple[Simila
 
 
 def _diagnosis(model_landmarks, scan_landmarks, diag, residual, bound) -> str | None:
-    """:func:`stages.landmarks.diagnose_order` when ``residual`` exceeds ``bound``."""
+    """:func:`stages.register.landmark_order.diagnose_order` when ``residual`` exceeds ``bound``."""
     if bound is None or residual is None or residual <= bound:
         return None
-    from stages.landmarks import diagnose_order  # scipy.optimize: not at the workflow's load
+    from .landmark_order import diagnose_order  # heavy: scipy.optimize, only for a bad order
 
     return diagnose_order(np.asarray(model_landmarks), np.asarray(scan_landmarks), diag, bound)
 
@@ -183,7 +183,7 @@ def pose_metrics(
     RMS landmark distance it leaves.
 
     ``diagnose_above``: a residual (percent) above which ``landmark_diagnosis`` says what is
-    wrong with the landmarks (:func:`stages.landmarks.diagnose_order`).
+    wrong with the landmarks (:func:`stages.register.landmark_order.diagnose_order`).
 
     Returns
     -------
