@@ -11,17 +11,12 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-import os
 
 from stages.errors import InputError
+from stages.shipped import schema_path
 
-#: The workflow's config schema (JSON Schema in YAML).
-SCHEMA_PATH = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-    "workflow",
-    "schemas",
-    "config.schema.yaml",
-)
+#: The workflow's config schema (JSON Schema in YAML), shipped with the package.
+SCHEMA_PATH = schema_path("config.schema.yaml")
 
 
 @functools.cache

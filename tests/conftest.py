@@ -137,3 +137,55 @@ def bpy_neutral_mesh(model, name: str):
     mesh.polygons.foreach_set("loop_start", off[:-1])
     mesh.update(calc_edges=True)
     return mesh
+
+
+# --- The fast tier: tests that run a DAG are marked ``dag`` automatically -------------------
+
+#: Names whose call runs the real Snakemake CLI.
+_SNAKEMAKE_CALLS = ("run_snakemake",)
+_runs_dag_cache: dict = {}
+
+
+def _runs_dag(func, depth: int = 0) -> bool:
+    """Whether ``func`` runs Snakemake: it calls :func:`run_snakemake` (or runs ``snakemake``
+    in a subprocess), directly or through a helper function of the tests."""
+    import ast
+    import inspect
+    import textwrap
+
+    func = inspect.unwrap(func)
+    key = getattr(func, "__code__", func)
+    if key in _runs_dag_cache:
+        return _runs_dag_cache[key]
+    _runs_dag_cache[key] = False  # recursion guard
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    except (OSError, TypeError, SyntaxError):
+        return False
+    found = False
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and node.value == "snakemake":
+            found = True  # ``python -m snakemake`` or the ``snakemake`` executable
+        elif isinstance(node, ast.Name) and node.id in _SNAKEMAKE_CALLS:
+            found = True
+        elif isinstance(node, ast.Name) and depth < 4 and node.id != func.__name__:
+            helper = getattr(func, "__globals__", {}).get(node.id)
+            if inspect.isfunction(helper) and helper.__module__.startswith("tests"):
+                found = _runs_dag(helper, depth + 1)
+        if found:
+            break
+    _runs_dag_cache[key] = found
+    return found
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``dag`` every test that runs a Snakemake DAG, itself or through a fixture, so that
+    ``make test-fast`` (``-m "not dag and not slow"``) leaves them out."""
+    for item in items:
+        funcs = [getattr(item, "function", None)]
+        info = getattr(item, "_fixtureinfo", None)
+        if info is not None:
+            for name in info.names_closure:
+                funcs += [d.func for d in info.name2fixturedefs.get(name, ())]
+        if any(f is not None and _runs_dag(f) for f in funcs):
+            item.add_marker(pytest.mark.dag)

@@ -37,6 +37,7 @@ import numpy as np
 
 from stages.errors import InputError
 from stages.io import atomic_path
+from stages.shipped import resource_path
 
 from .samples import EYE_STATES, LIDS, LandmarkSet
 
@@ -69,7 +70,7 @@ LISTS = {
     "pexels_winks": "pexels_winks.csv",
 }
 
-_RESOURCES = Path(__file__).resolve().parents[2] / "resources" / "eval"
+_RESOURCES = Path(resource_path("eval"))
 
 
 # --------------------------------------------------------------------------- .pts files

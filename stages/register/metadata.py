@@ -29,14 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from stages.errors import InputError
+from stages.shipped import schema_path
 
 #: The schema of ``scan.json``.
-SCHEMA_PATH = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-    "workflow",
-    "schemas",
-    "scan.schema.yaml",
-)
+SCHEMA_PATH = schema_path("scan.schema.yaml")
 #: The metadata file of a scan folder.
 METADATA_NAME = "scan.json"
 #: Metres per length unit.
