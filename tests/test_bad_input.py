@@ -75,13 +75,13 @@ class Ctx:
 
     # -------------------------------------------------------------- stage calls
     def register(self, scan_dir, neutral_npz=None):
-        from stages.register import run_register
+        from stages.register import RegistrationOutputs, run_register
 
         outs = [self.out / "reg.npz", self.out / "tex", self.out / "reg.json", self.out / "reg.png"]
 
         def call():
             run_register(
-                self.model_path, scan_dir, outs[0], outs[1], outs[2], outs[3],
+                self.model_path, scan_dir, RegistrationOutputs(*outs),
                 neutral_npz=neutral_npz, texture_size=S, progress=lambda *_: None,
             )  # fmt: skip
 
@@ -197,7 +197,7 @@ class Ctx:
 
     def render_textures(self, broken_kind=None, channels=None, missing=False):
         """Texture pool of one identity; one kind broken. Calls the render's up-front check."""
-        from stages.render.shard import check_textures
+        from stages.render.textures import check_textures
 
         d = self.root / "pool"
         kinds = ("neutral_albedo", "neutral_displacement", "compressed_albedo",

@@ -232,7 +232,7 @@ def test_atomic_outputs_get_ordinary_permissions(tmp_path):
 
 
 def test_stale_render_folders_are_removed(tmp_path):
-    from stages.render.shard import remove_stale_partials
+    from stages.render.resume import remove_stale_partials
 
     stale = [
         tmp_path / "full" / ".1-of-2.partial-123",

@@ -224,7 +224,8 @@ def test_temporaries_of_dead_processes_are_removed(tmp_path):
 
 
 def test_a_shard_reuses_only_its_intact_images(tmp_path):
-    from stages.render.shard import IMAGE_SUFFIXES, reuse_intact
+    from stages.render.outputs import IMAGE_SUFFIXES
+    from stages.render.resume import reuse_intact
 
     old, new = tmp_path / "old", tmp_path / "new"
     old.mkdir()

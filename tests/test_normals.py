@@ -159,8 +159,8 @@ def test_real_analog_normals_hold_the_true_displacement(demo_model, tmp_path):
     the true wrinkle displacement is, and nearly the same normals elsewhere. Without the bump
     of the maps (true displacement alone) the pass shows the micropolygons' flat facets
     everywhere instead, and the folds drown in them."""
-    from stages.evaluate.analog import render_analog
     from stages.evaluate.normals import load_normal_set
+    from stages.render.analog import render_analog
     from stages.simulate import DEFAULT_POSED_EXPRESSIONS, simulate_identity
 
     simulate_identity(

@@ -15,8 +15,8 @@ import stages.render as R
 from stages.errors import InputError
 from stages.facemodel.model import resample_polyline
 from stages.imageio import read_image, write_image
+from stages.render.outputs import segmentation
 from stages.render.sampling import image_geometry, vertex_normals
-from stages.render.shard import segmentation
 
 #: Class ids by name (the one class table).
 ID = R.SEGMENTATION_IDS
@@ -401,7 +401,7 @@ def test_shard_log_names_the_shard_after_a_warning():
 
 
 def test_render_clock():
-    from stages.render.shard import RenderClock, clock
+    from stages.render.images import RenderClock, clock
 
     assert clock(3725.4) == "1:02:05" and clock(0) == "0:00:00"
     c = RenderClock(4, start=10.0)  # the mean is wall time per render, preparation included
@@ -598,7 +598,9 @@ def test_render_speed_settings_reach_blender():
     cfg = R.resolve_config({"resolution": 32, "samples": 1, "denoise_quality": "fast"})
     quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
     uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
-    scene = blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg)
+    scene = blender.Scene(
+        blender.SceneGeometry(quad, uvs, 4, [0], [0]), [("skin", "skin", None)], cfg
+    )
     try:
         assert bpy.context.scene.world.cycles.sampling_method == "MANUAL"
         assert bpy.context.scene.world.cycles.sample_map_resolution == 512
@@ -626,7 +628,9 @@ def test_displacement_method_reaches_the_skin_material(displacement, method):
     cfg = R.resolve_config({"resolution": 32, "samples": 1, "displacement": displacement})
     quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
     uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
-    scene = blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg)
+    scene = blender.Scene(
+        blender.SceneGeometry(quad, uvs, 4, [0], [0]), [("skin", "skin", None)], cfg
+    )
     try:
         skin = [m for m in bpy.data.materials if m.name.startswith("skin")]
         assert skin and {m.displacement_method for m in skin} == {method}
@@ -680,7 +684,9 @@ def _quad_scene(cfg, log):
 
     quad = (np.array([0, 1, 2, 3]), np.array([0, 4]))
     uvs = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9], [0.1, 0.9]])
-    return blender.Scene(quad, uvs, 4, [0], [("skin", "skin", None)], [0], cfg, log=log)
+    return blender.Scene(
+        blender.SceneGeometry(quad, uvs, 4, [0], [0]), [("skin", "skin", None)], cfg, log=log
+    )
 
 
 def test_render_device_cpu_by_default_and_gpu_falls_back():
@@ -782,8 +788,13 @@ def stripe_textures(folder, model, size=256, which="compressed"):
 
 def frontal_renders(model, textures, expressions, variants, size, samples=8):
     """Renders of posed expressions framed on the eyes and forehead (the showcase's path)."""
-    from stages.render.shard import check_textures
-    from stages.render.showcase import expression_weights, frontal_view, render_expressions
+    from stages.render.showcase import (
+        ShowcaseSettings,
+        expression_weights,
+        frontal_view,
+        render_expressions,
+    )
+    from stages.render.textures import check_textures
 
     textures = check_textures({"face": textures}, model.skin_tiles)["face"]
     cfg = R.resolve_config({"resolution": size, "samples": samples, "tension": {"strength": 8.0}})
@@ -791,7 +802,14 @@ def frontal_renders(model, textures, expressions, variants, size, samples=8):
     cfg["resolution"] = view["resolution"]
     weights = expression_weights(model, expressions)
     out = render_expressions(
-        model, textures, weights, cfg, view, variants=variants, seed=5, progress=lambda s: None
+        model,
+        textures,
+        weights,
+        cfg,
+        view,
+        variants=variants,
+        settings=ShowcaseSettings(seed=5),
+        progress=lambda s: None,
     )
     return out, view
 
@@ -815,7 +833,7 @@ def stripe_renders(demo_model, tmp_path_factory):
 
 
 def _rgb8(passes):
-    from stages.render.shard import srgb8
+    from stages.render.outputs import srgb8
 
     return srgb8(passes["rgb"]).astype(np.int16)
 
@@ -903,7 +921,8 @@ def test_texture_colour_spaces(demo_model, tmp_path):
     """Albedo EXRs are scene-linear colour, displacement maps non-colour data."""
     import bpy
 
-    from stages.render.shard import build_scene, stage_udim
+    from stages.render.scene import build_scene
+    from stages.render.textures import stage_udim
 
     tex = stripe_textures(tmp_path / "tex", demo_model, size=16)
     scene = build_scene(demo_model, R.resolve_config({"resolution": 16, "samples": 1}))

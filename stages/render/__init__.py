@@ -3,13 +3,26 @@
 Only :mod:`stages.render.blender`, the small facade behind which every bpy call lives, imports
 ``bpy``. Importing this package does not: config validation and the DAG's dry run stay light.
 Render jobs import :mod:`stages.render.blender` first, before anything that may load
-pymeshlab (whose older Embree breaks a later ``import bpy``); :func:`render_shard` is loaded
-on first use.
+pymeshlab (whose older Embree breaks a later ``import bpy``); the render entry points are
+loaded on first use.
+
+Every render entry point -- the shards, the showcase figure and the real-analog test set --
+builds one :class:`~stages.render.job.RenderJob` (model, resolved config, tension set-up,
+staging and atomic output folders, the scene), describes its images and renders them:
+
+* :mod:`~stages.render.textures` (texture checks and staging), :mod:`~stages.render.scene`
+  (the Cycles scene of a model), :mod:`~stages.render.truth` (per-image ground truth),
+  :mod:`~stages.render.images` (the per-image loop and the one tension-weight function),
+  :mod:`~stages.render.outputs` (file formats and tables), :mod:`~stages.render.resume`
+  (atomic folders and reuse of intact images), :mod:`~stages.render.job`;
+* entry points :mod:`~stages.render.shard`, :mod:`~stages.render.showcase` (with
+  :mod:`~stages.render.figure`) and :mod:`~stages.render.analog`.
 
 Public API
 ----------
 * :func:`render_shard` -- the Snakemake entry point (see :mod:`stages.render.shard` for the
-  output layout).
+  output layout), :class:`ShardPlan`; :func:`render_showcase`, :func:`render_analog`;
+  :class:`RenderJob`.
 * :func:`sample_params` -- the per-image random parameters, deterministic in (seed, index).
 * :func:`resolve_config`, :data:`DEFAULTS`, :data:`VARIANTS`, :func:`available_hdris`.
 * :data:`SEGMENTATION_CLASSES` (id -> name, the one class table; ``left_*``/``right_*`` from
@@ -20,6 +33,7 @@ Public API
 
 from __future__ import annotations
 
+from stages.lazy import lazy_exports
 from stages.render.config import (
     DEFAULTS,
     SEGMENTATION_CLASSES,
@@ -50,18 +64,25 @@ __all__ = [
     "available_hdris",
     "intrinsics",
     "look_at_camera",
+    "RenderJob",
+    "ShardPlan",
     "project",
+    "render_analog",
     "render_shard",
+    "render_showcase",
     "resolve_config",
     "sample_params",
     "world_to_camera",
 ]
 
 
-def __getattr__(name):
-    """Load :func:`render_shard` (and with it bpy) on first use."""
-    if name == "render_shard":
-        from stages.render.shard import render_shard
+#: Names loaded on first use (their modules import the render stack; bpy loads in a job).
+_EXPORTS = {
+    "RenderJob": ".job",
+    "ShardPlan": ".shard",
+    "render_analog": ".analog",
+    "render_shard": ".shard",
+    "render_showcase": ".showcase",
+}
 
-        return render_shard
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, _ = lazy_exports(__name__, _EXPORTS)

@@ -9,12 +9,16 @@ attributes, the identity's UDIM textures, the variant's blend gains, the camera 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
+import shutil
 import sys
 import tempfile
 
 import bpy  # noqa: I001 - bpy must load before anything that may load pymeshlab
 import numpy as np
+import OpenImageIO as oiio
+from mathutils import Matrix, Vector
 
 from stages.render import blender_styles as styles
 from stages.render.blender_styles import other_material_style  # noqa: F401
@@ -119,10 +123,11 @@ def _quiet_stdout():
         os.close(saved)
 
 
-class Scene:
-    """One Cycles scene for a shard.
+@dataclasses.dataclass(frozen=True)
+class SceneGeometry:
+    """The mesh a :class:`Scene` is built on: polygons, UVs and per-face, per-vertex data.
 
-    Parameters
+    Attributes
     ----------
     polygons : (indices (L,), offsets (F + 1,)) int
         Polygon corners (vertex indices) in CSR layout.
@@ -131,21 +136,38 @@ class Scene:
     n_vertices : int
     face_materials : (F,) int
         Material slot of every face.
+    face_classes : (F,) int
+        Segmentation class of every face (:data:`~stages.render.config.SEGMENTATION_CLASSES`;
+        a clear film shows the class behind it).
+    vertex_attributes : dict of str -> (V,) float, optional
+        Static per-vertex float attributes (``eye_angle``).
+    """
+
+    polygons: tuple
+    corner_uvs: object
+    n_vertices: int
+    face_materials: object
+    face_classes: object
+    vertex_attributes: dict | None = None
+
+
+class Scene:
+    """One Cycles scene for a shard.
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+        The mesh: polygons, corner UVs, face materials and classes, vertex attributes.
     materials : list of (name, kind, style)
         ``kind``: ``"skin"`` (the wrinkle material), ``"other"`` (a flat colour),
         ``"cornea"`` (a sclera that is clear cornea inside the limbus), ``"iris_pupil"``
         (an iris with a pupil inside :data:`~stages.render.blender_styles.PUPIL_DEG`) or
         ``"clear"`` (a tear film: clear and glossy, no segmentation class of its own);
         ``style`` is ``(colour, roughness, part)`` for the non-skin kinds (the class comes from
-        ``face_classes``, so ``part`` is not used here). The eye kinds read
+        ``geometry.face_classes``, so ``part`` is not used here). The eye kinds read
         the ``eye_angle`` vertex attribute (:func:`stages.render.eyes.eye_shading`).
-    face_classes : (F,) int
-        Segmentation class of every face (:data:`~stages.render.config.SEGMENTATION_CLASSES`;
-        a clear film shows the class behind it).
     config : dict
         Resolved render config.
-    vertex_attributes : dict of str -> (V,) float, optional
-        Static per-vertex float attributes (``eye_angle``).
     log : callable, optional
         Receives the GPU in use, or :data:`NO_GPU_WARNING` (``device: GPU`` only).
 
@@ -155,18 +177,7 @@ class Scene:
         What Cycles renders on: ``"CPU"`` or ``"GPU (<backend>: <device names>)"``.
     """
 
-    def __init__(
-        self,
-        polygons,
-        corner_uvs,
-        n_vertices,
-        face_materials,
-        materials,
-        face_classes,
-        config,
-        vertex_attributes=None,
-        log=print,
-    ):
+    def __init__(self, geometry: SceneGeometry, materials, config, log=print):
         _reset()
         self.config = config
         self._log = log
@@ -174,12 +185,13 @@ class Scene:
         self._tmp = tempfile.mkdtemp(prefix="render-")
         self._images = {}
         self._setup_render()
+        g = geometry
         self.mesh, self.obj = self._build_mesh(
-            polygons, corner_uvs, n_vertices, face_materials, face_classes
+            g.polygons, g.corner_uvs, g.n_vertices, g.face_materials, g.face_classes
         )
-        for name, values in (vertex_attributes or {}).items():
+        for name, values in (g.vertex_attributes or {}).items():
             values = np.asarray(values, np.float32)
-            if values.shape != (int(n_vertices),):
+            if values.shape != (int(g.n_vertices),):
                 raise ValueError(f"vertex attribute {name!r} has shape {values.shape}")
             self.mesh.attributes.new(name, "FLOAT", "POINT").data.foreach_set("value", values)
         self._gains = {}
@@ -511,8 +523,6 @@ class Scene:
         self.mesh.update()
 
     def set_camera(self, matrix_world, focal_length: float):
-        from mathutils import Matrix
-
         self.camera.matrix_world = Matrix(np.asarray(matrix_world).tolist())
         self.camera.data.lens = float(focal_length)
 
@@ -531,8 +541,6 @@ class Scene:
     # ------------------------------------------------------------------ queries
     def visible(self, points_world, camera_position, tol: float = 0.1) -> np.ndarray:
         """(N,) bool: no surface lies between the camera and each point (ray casts)."""
-        from mathutils import Vector
-
         bpy.context.view_layer.update()
         dg = bpy.context.evaluated_depsgraph_get()
         origin = Vector(np.asarray(camera_position, float).tolist())
@@ -552,8 +560,6 @@ class Scene:
         ``seg`` (H, W, 3 * len(SEG_AOVS)) one-hot class coverage (channel = class id), ``weights`` (H, W, 2) compression and
         expansion. Row 0 is the top of the image.
         """
-        import OpenImageIO as oiio
-
         path = os.path.join(self._tmp, "frame.exr")
         self.scene.render.filepath = path
         with _quiet_stdout():  # Blender prints a "Saved: ..." line per frame on stdout
@@ -587,6 +593,4 @@ class Scene:
         }
 
     def close(self):
-        import shutil
-
         shutil.rmtree(self._tmp, ignore_errors=True)

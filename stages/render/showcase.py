@@ -1,11 +1,11 @@
 """Showcase figure: one textured identity in posed expressions, without and with wrinkles.
 
-For every named expression (:data:`stages.simulate.config.DEFAULT_POSED_EXPRESSIONS` gives the
-shape weights) the identity is rendered twice, ``base`` (neutral maps only) and ``full``
+For every named expression (:data:`stages.facemodel.expressions.DEFAULT_POSED_EXPRESSIONS` gives
+the shape weights) the identity is rendered twice, ``base`` (neutral maps only) and ``full``
 (the tension-blended wrinkle maps), by the render shards' scene
-(:func:`stages.render.shard.build_scene`), with a frontal camera framed on the eyes and the
+(:class:`stages.render.job.RenderJob`), with a frontal camera framed on the eyes and the
 forehead and a fixed world light. The figure has one column per expression, ``base`` above
-``full``, each crop ``size`` pixels high::
+``full``, each crop ``size`` pixels high (composed by :mod:`stages.render.figure`)::
 
     python -m stages.render.showcase --model results/model/face_model.npz \\
         --pool results/renders/texture_pool.json --identity id000 \\
@@ -15,27 +15,87 @@ forehead and a fixed world light. The figure has one column per expression, ``ba
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
-import shutil
 import tempfile
 import time
 from collections.abc import Mapping
 
 import numpy as np
+import yaml
 
 from stages.errors import InputError
+from stages.facemodel import load
+from stages.facemodel.expressions import DEFAULT_POSED_EXPRESSIONS
+from stages.render.config import VARIANTS, available_hdris, resolve_config
+from stages.render.figure import (
+    DIFFERENCE_GAIN,
+    DIFFERENCE_ROW,
+    ROWS,
+    compose_figure,
+    crops_and_stats,
+    variant_difference,
+    write_figure,
+)
+from stages.render.job import RenderJob
+from stages.render.sampling import MODEL_TO_WORLD, intrinsics, look_at_camera, world_to_camera
+from stages.render.textures import check_textures, stage_udim
+
+__all__ = [
+    "DEFAULT_EXPRESSIONS",
+    "DIFFERENCE_GAIN",
+    "DIFFERENCE_ROW",
+    "ROWS",
+    "ShowcaseSettings",
+    "compose_figure",
+    "expression_weights",
+    "frontal_view",
+    "main",
+    "pool_textures",
+    "render_expressions",
+    "render_showcase",
+    "upper_face_box",
+    "variant_difference",
+]
 
 #: Expressions of the default figure (keys of ``DEFAULT_POSED_EXPRESSIONS``).
 DEFAULT_EXPRESSIONS = ("blink", "squint", "frown", "surprise")
 
-#: Rows of the figure, top to bottom.
-ROWS = ("base", "full")
-#: The figure's third row: ``|full - base|`` of every pixel (the largest channel difference,
-#: 8-bit levels) times this gain, in OpenCV's inferno colour map; one gain for every column so
-#: the expressions compare (32 levels and above are white-yellow).
-DIFFERENCE_GAIN = 8
-DIFFERENCE_ROW = f"|full-base| x{DIFFERENCE_GAIN}"
+
+@dataclasses.dataclass(frozen=True)
+class ShowcaseSettings:
+    """What the showcase renders and how: expressions, crop size, face, camera and light.
+
+    Attributes
+    ----------
+    expressions : sequence of str or mapping
+        Posed expressions (:func:`expression_weights`), left to right.
+    size : int
+        Height of every crop (px); the width follows the eyes-and-forehead box.
+    samples : int
+        Cycles samples per render.
+    shape : (I,) float, optional
+        Identity-shape coefficients of the face (the model's mean face by default).
+    hdri : str
+        One of Blender's world HDRIs (:func:`stages.render.config.available_hdris`).
+    hdri_rotation, hdri_strength : float
+        World rotation (degrees) and strength.
+    distance : float
+        Camera distance (cm).
+    seed : int
+        Cycles seed of every render (``base`` and ``full`` of an expression share it).
+    """
+
+    expressions: object = DEFAULT_EXPRESSIONS
+    size: int = 256
+    samples: int = 32
+    shape: object = None
+    hdri: str = "studio"
+    hdri_rotation: float = 0.0
+    hdri_strength: float = 1.0
+    distance: float = 60.0
+    seed: int = 0
 
 
 # ---------------------------------------------------------------------------- inputs
@@ -89,7 +149,7 @@ def expression_weights(model, expressions) -> dict:
     ----------
     model : FaceModel
     expressions : sequence of str, or mapping of str -> {shape: weight}
-        Names of :data:`~stages.simulate.config.DEFAULT_POSED_EXPRESSIONS`, or the posed
+        Names of :data:`~stages.facemodel.expressions.DEFAULT_POSED_EXPRESSIONS`, or the posed
         expressions themselves.
 
     Raises
@@ -97,8 +157,6 @@ def expression_weights(model, expressions) -> dict:
     InputError
         An unknown expression name, or a shape the model does not have.
     """
-    from stages.simulate.config import DEFAULT_POSED_EXPRESSIONS
-
     if isinstance(expressions, str):
         expressions = [expressions]
     if isinstance(expressions, Mapping):
@@ -169,8 +227,6 @@ def frontal_view(model, rest: np.ndarray, size: int, distance: float, sensor_wid
         ``camera_matrix`` (4, 4), ``world_to_camera`` (4, 4), ``K`` (3, 3),
         ``focal_length`` (mm), ``resolution`` [width, height].
     """
-    from stages.render.sampling import MODEL_TO_WORLD, intrinsics, look_at_camera, world_to_camera
-
     (x0, y0), (x1, y1) = upper_face_box(model, rest)
     lids = np.concatenate([np.asarray(ix) for ix in model.eyelids.values()])
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, rest[lids, 2].mean()])
@@ -188,56 +244,6 @@ def frontal_view(model, rest: np.ndarray, size: int, distance: float, sensor_wid
     }
 
 
-# ---------------------------------------------------------------------------- figure
-def _label(text: str, width: int, height: int, vertical: bool = False) -> np.ndarray:
-    """(height, width, 3) uint8 white strip with ``text`` centred (rotated when vertical)."""
-    import cv2
-
-    w, h = (height, width) if vertical else (width, height)
-    strip = np.full((h, w, 3), 255, np.uint8)
-    scale = max(0.4, h / 40.0)
-    thick = max(1, int(round(scale * 1.6)))
-    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-    org = (max(0, (w - tw) // 2), (h + th) // 2)
-    cv2.putText(strip, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick, cv2.LINE_AA)
-    return np.ascontiguousarray(np.rot90(strip)) if vertical else strip
-
-
-def compose_figure(crops: dict, names, rows=ROWS, gap: int = 4) -> np.ndarray:
-    """The showcase grid: a column per expression, a row per variant, with labels.
-
-    Parameters
-    ----------
-    crops : dict
-        ``(expression, row) -> (H, W, 3) uint8``, all the same shape.
-    names : sequence of str
-        Expressions, left to right.
-    rows : sequence of str
-        Variants, top to bottom.
-    gap : int
-        White pixels between tiles.
-
-    Returns
-    -------
-    (H_fig, W_fig, 3) uint8
-    """
-    h, w = crops[(names[0], rows[0])].shape[:2]
-    band = max(24, h // 8)
-    grid = [[_label("", band, band)] + [_label(n, w, band) for n in names]]
-    for r in rows:
-        grid.append([_label(r, band, h, vertical=True)] + [crops[(n, r)] for n in names])
-    out_rows = []
-    for cells in grid:
-        parts = []
-        for k, cell in enumerate(cells):
-            parts.append(cell)
-            if k + 1 < len(cells):
-                parts.append(np.full((cell.shape[0], gap, 3), 255, np.uint8))
-        out_rows.append(np.concatenate(parts, axis=1))
-    sep = np.full((gap, out_rows[0].shape[1], 3), 255, np.uint8)
-    return np.concatenate([x for r in out_rows for x in (r, sep)][:-1], axis=0)
-
-
 # ---------------------------------------------------------------------------- rendering
 def render_expressions(
     model,
@@ -247,23 +253,19 @@ def render_expressions(
     view: dict,
     *,
     variants=ROWS,
-    shape=None,
-    hdri: str = "studio",
-    hdri_rotation: float = 0.0,
-    hdri_strength: float = 1.0,
-    seed: int = 0,
+    settings: ShowcaseSettings = ShowcaseSettings(),
     progress=print,
 ) -> dict:
     """Render posed expressions of one textured face in every variant from one camera.
 
-    bpy loads here. Every render uses the Cycles seed ``seed``, so variants of an expression
-    differ only by the wrinkle blend.
+    bpy loads here. Every render uses the Cycles seed ``settings.seed``, so variants of an
+    expression differ only by the wrinkle blend.
 
     Parameters
     ----------
     model : FaceModel
     textures : dict
-        kind -> {tile: path} (:func:`stages.render.shard.check_textures` of one identity).
+        kind -> {tile: path} (:func:`stages.render.textures.check_textures` of one identity).
     weights : dict
         expression name -> (X,) expression weights (:func:`expression_weights`).
     cfg : dict
@@ -272,12 +274,9 @@ def render_expressions(
         :func:`frontal_view` (or the same keys).
     variants : sequence of str
         Keys of :data:`stages.render.config.VARIANTS`.
-    shape : (I,) float, optional
-        Identity-shape coefficients.
-    hdri : str
-        Name of one of Blender's world HDRIs.
-    hdri_rotation, hdri_strength : float
-    seed : int
+    settings : ShowcaseSettings
+        Its ``shape`` (identity-shape coefficients), ``hdri`` (one of Blender's world HDRIs),
+        ``hdri_rotation``, ``hdri_strength`` and ``seed`` apply.
     progress : callable
 
     Returns
@@ -288,48 +287,28 @@ def render_expressions(
         (H, W, 2), ...) plus ``seconds``; ``expression`` -> ``(compression, expansion)``, the
         per-vertex weights (V,) each.
     """
-    from stages.render.config import VARIANTS, available_hdris
-    from stages.render.shard import build_scene, stage_udim
-    from stages.tension import TensionParams, VertexGraph, tension_weights
-
-    tparams = TensionParams.from_dict(cfg["tension"])
-    graph = VertexGraph(model.edges, model.n_vertices)
-    rest = model.vertices(identity=shape)
-    stage = tempfile.mkdtemp(prefix="showcase-")
+    s = settings
+    rest = model.vertices(identity=s.shape)
     out = {}
-    scene = None
-    try:
-        scene = build_scene(model, cfg)
-        scene.set_textures(stage_udim(textures, stage))
+    with RenderJob(model, cfg, stage=tempfile.mkdtemp(prefix="showcase-")) as job:
+        scene = job.open_scene()
+        scene.set_textures(stage_udim(textures, job.stage))
         scene.set_camera(view["camera_matrix"], view["focal_length"])
-        scene.set_world(available_hdris()[hdri], float(hdri_rotation), float(hdri_strength))
+        scene.set_world(available_hdris()[s.hdri], float(s.hdri_rotation), float(s.hdri_strength))
         for name, w in weights.items():  # one posed mesh per expression
-            deformed = model.vertices(identity=shape, expression=w)
-            _, comp, expa = tension_weights(rest, deformed[None], model.edges, tparams, graph)
-            comp, expa = np.ascontiguousarray(comp[0]), np.ascontiguousarray(expa[0])
+            deformed = model.vertices(identity=s.shape, expression=w)
+            comp, expa = job.tension.weights(rest, deformed)
             scene.set_mesh((deformed - view["centre"]) @ view["rotation"].T, comp, expa)
             out[name] = (comp, expa)
             for v in variants:
                 scene.set_variant(*VARIANTS[v])
-                scene.set_seed(int(seed))
+                scene.set_seed(int(s.seed))
                 t0 = time.perf_counter()
                 passes = scene.render()
                 passes["seconds"] = time.perf_counter() - t0
                 out[(name, v)] = passes
                 progress(f"showcase: {name} {v} {passes['seconds']:.2f} s")
-    finally:
-        if scene is not None:
-            scene.close()
-        shutil.rmtree(stage, ignore_errors=True)
     return out
-
-
-def variant_difference(a: dict, b: dict) -> np.ndarray:
-    """(N,) max-over-channels ``|a - b|`` of two renders' 8-bit sRGB over ``a``'s surface."""
-    from stages.render.shard import srgb8
-
-    diff = np.abs(srgb8(a["rgb"]).astype(np.int16) - srgb8(b["rgb"]).astype(np.int16))
-    return diff.max(axis=-1)[a["depth"] < 1e9]
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -337,21 +316,14 @@ def render_showcase(
     model_path,
     pool_path,
     out_png,
+    settings: ShowcaseSettings | None = None,
     *,
     identity: str,
-    expressions=DEFAULT_EXPRESSIONS,
-    size: int = 256,
-    samples: int = 32,
     config: dict | None = None,
-    shape=None,
-    hdri: str = "studio",
-    hdri_rotation: float = 0.0,
-    hdri_strength: float = 1.0,
-    distance: float = 60.0,
-    seed: int = 0,
     root=None,
     model=None,
     progress=print,
+    **fields,
 ) -> dict:
     """Render the showcase figure of one pool identity (see the module docstring).
 
@@ -363,33 +335,22 @@ def render_showcase(
         ``texture_pool.json`` (:func:`stages.pool.write_pool`).
     out_png : path
         The figure (written atomically).
+    settings : ShowcaseSettings, optional
+        Expressions, crop size, samples, face shape, light, camera distance and seed; or give
+        its fields as keywords instead (``expressions=``, ``size=``, ``samples=``, ...).
     identity : str
         A textured identity of the pool.
-    expressions : sequence of str or mapping
-        Posed expressions (:func:`expression_weights`), left to right.
-    size : int
-        Height of every crop (px); the width follows the eyes-and-forehead box.
-    samples : int
-        Cycles samples per render.
     config : dict, optional
         The ``render`` config section (:func:`stages.render.config.resolve_config`); its
         ``tension`` sets the wrinkle weights, its displacement, skin, denoise and threads
-        settings apply. Resolution, samples, camera and lighting come from the arguments.
-    shape : (I,) float, optional
-        Identity-shape coefficients of the face (the model's mean face by default).
-    hdri : str
-        One of Blender's world HDRIs (:func:`stages.render.config.available_hdris`).
-    hdri_rotation, hdri_strength : float
-        World rotation (degrees) and strength.
-    distance : float
-        Camera distance (cm).
-    seed : int
-        Cycles seed of every render (``base`` and ``full`` of an expression share it).
+        settings apply. Resolution, samples, camera and lighting come from the settings.
     root : path, optional
         Folder that the pool's relative paths are relative to (default: current directory).
     model : FaceModel, optional
         Already loaded model (skips reading ``model_path``).
     progress : callable
+    **fields
+        The fields of :class:`ShowcaseSettings` when ``settings`` is not given.
 
     Returns
     -------
@@ -404,54 +365,25 @@ def render_showcase(
         Before anything renders: a missing or malformed pool, model or texture, an identity not
         in the pool, an unknown expression or HDRI, a bad size or config.
     """
+    if settings is None:
+        settings = ShowcaseSettings(**fields)
+    elif fields:
+        raise TypeError(f"render_showcase got settings and setting fields {sorted(fields)}")
     model, weights, textures, cfg, view = _showcase_inputs(
-        model_path,
-        pool_path,
-        identity=identity,
-        expressions=expressions,
-        size=size,
-        samples=samples,
-        config=config,
-        shape=shape,
-        hdri=hdri,
-        distance=distance,
-        root=root,
-        model=model,
+        model_path, pool_path, identity, settings, config=config, root=root, model=model
     )
     renders = render_expressions(
-        model,
-        textures,
-        weights,
-        cfg,
-        view,
-        shape=shape,
-        hdri=hdri,
-        hdri_rotation=hdri_rotation,
-        hdri_strength=hdri_strength,
-        seed=seed,
-        progress=progress,
+        model, textures, weights, cfg, view, settings=settings, progress=progress
     )
-    crops, stats = _crops_and_stats(renders, list(weights))
+    crops, stats = crops_and_stats(renders, list(weights))
     figure = compose_figure(crops, list(weights), rows=(*ROWS, DIFFERENCE_ROW))
-    out_png = _write_figure(out_png, figure, progress)
+    out_png = write_figure(out_png, figure, progress)
     seconds = [r["seconds"] for k, r in renders.items() if isinstance(k, tuple)]
     return {"out": out_png, "resolution": view["resolution"], "seconds": seconds, "stats": stats}
 
 
 def _showcase_inputs(
-    model_path,
-    pool_path,
-    *,
-    identity,
-    expressions,
-    size,
-    samples,
-    config,
-    shape,
-    hdri,
-    distance,
-    root,
-    model,
+    model_path, pool_path, identity: str, settings: ShowcaseSettings, *, config, root, model
 ):
     """Checked inputs of :func:`render_showcase`: model, weights, textures, config and view.
 
@@ -472,86 +404,32 @@ def _showcase_inputs(
     InputError
         As :func:`render_showcase`.
     """
-    from stages.render.config import available_hdris, resolve_config
-    from stages.render.shard import check_textures
-
-    if isinstance(size, bool) or int(size) != size or int(size) < 16:
-        raise InputError(f"showcase size must be an integer >= 16, got {size!r}")
+    s = settings
+    if isinstance(s.size, bool) or int(s.size) != s.size or int(s.size) < 16:
+        raise InputError(f"showcase size must be an integer >= 16, got {s.size!r}")
     if model is None:
-        from stages.facemodel import load
-
         model = load(model_path)
     if not model.eyelids:
         raise InputError("face model has no eyelids to frame the eyes", model_path)
-    weights = expression_weights(model, expressions)
+    weights = expression_weights(model, s.expressions)
     hdris = available_hdris()
-    if hdri not in hdris:
-        raise InputError(f"unknown HDRI {hdri!r}; Blender ships: " + ", ".join(hdris))
+    if s.hdri not in hdris:
+        raise InputError(f"unknown HDRI {s.hdri!r}; Blender ships: " + ", ".join(hdris))
     textures = check_textures(
         {identity: pool_textures(pool_path, identity, root)}, model.skin_tiles
     )[identity]
     cfg = dict(config or {})
-    cfg.update(resolution=int(size), samples=int(samples))
-    cfg["lighting"] = dict(cfg.get("lighting") or {}, hdris=[hdri])
+    cfg.update(resolution=int(s.size), samples=int(s.samples))
+    cfg["lighting"] = dict(cfg.get("lighting") or {}, hdris=[s.hdri])
     cfg = resolve_config(cfg)
-    rest = model.vertices(identity=shape)
-    view = frontal_view(model, rest, int(size), float(distance), cfg["camera"]["sensor_width"])
+    rest = model.vertices(identity=s.shape)
+    view = frontal_view(model, rest, int(s.size), float(s.distance), cfg["camera"]["sensor_width"])
     cfg["resolution"] = view["resolution"]
     return model, weights, textures, cfg, view
 
 
-def _crops_and_stats(renders: dict, names) -> tuple[dict, dict]:
-    """8-bit crops ``(expression, row) -> (H, W, 3)`` and the ``|full - base|`` statistics.
-
-    Parameters
-    ----------
-    renders : dict
-        :func:`render_expressions` in the :data:`ROWS` variants.
-    names : sequence of str
-        Expressions.
-
-    Returns
-    -------
-    crops : dict
-        Also ``(expression, DIFFERENCE_ROW)``: the stretched ``|full - base|`` map.
-    stats : dict
-        expression -> ``{"mean", "p99", "compressed_pixels"}`` (see :func:`render_showcase`).
-    """
-    import cv2
-
-    from stages.render.shard import srgb8
-
-    crops, stats = {}, {}
-    for name in names:
-        for row in ROWS:
-            crops[(name, row)] = srgb8(renders[(name, row)]["rgb"])
-        full, base = crops[(name, "full")], crops[(name, "base")]
-        level = np.abs(full.astype(np.int16) - base.astype(np.int16)).max(axis=-1)
-        level = np.clip(level * DIFFERENCE_GAIN, 0, 255).astype(np.uint8)
-        crops[(name, DIFFERENCE_ROW)] = cv2.applyColorMap(level, cv2.COLORMAP_INFERNO)[..., ::-1]
-        diff = variant_difference(renders[(name, "full")], renders[(name, "base")])
-        stats[name] = {
-            "mean": float(diff.mean()) if diff.size else 0.0,
-            "p99": float(np.percentile(diff, 99)) if diff.size else 0.0,
-            "compressed_pixels": int((renders[(name, "full")]["weights"][..., 0] > 0.3).sum()),
-        }
-    return crops, stats
-
-
-def _write_figure(out_png, figure: np.ndarray, progress) -> str:
-    """Write the (H, W, 3) uint8 figure to ``out_png`` (folders made); the path written."""
-    from stages.imageio import write_image
-
-    out_png = os.fspath(out_png)
-    os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
-    write_image(out_png, figure / 255.0)
-    progress(f"showcase: wrote {out_png} ({figure.shape[1]} x {figure.shape[0]} px)")
-    return out_png
-
-
 def _load_configs(paths) -> dict:
     """The pipeline config layered from YAML files (later files win, key by key)."""
-    import yaml
 
     def merge(a, b):
         out = dict(a)

@@ -1,4 +1,4 @@
-"""Snakemake adapter: the real-analog test set (stages.evaluate.analog.render_analog)."""
+"""Snakemake adapter: the real-analog test set (stages.render.analog.render_analog)."""
 
 import os
 import sys
@@ -10,7 +10,7 @@ from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
-    from stages.evaluate.analog import render_analog
+    from stages.render.analog import render_analog
 
     config = dict(sm.params.render)
     config["threads"] = config.get("threads") or sm.threads

@@ -8,7 +8,7 @@ expression (``truth/<scan>/albedo.<tile>.exr``, ``displacement.<tile>.exr``: the
 clean skin with the wrinkles the simulator put there). Nothing the pipeline estimated is used,
 so a model trained on the renders is tested on faces it did not help make.
 
-Each image is rendered with the render shards' scene (:mod:`stages.render.blender`) in its
+Each image is rendered by a render job (:class:`stages.render.job.RenderJob`) in its
 ``base`` variant, with the truth maps staged as the neutral maps (and as the compressed and
 expanded ones, so every blend is the truth map itself). Head pose, camera and lighting are
 drawn by :func:`stages.render.sampling.sample_params` from ``(seed, image key)``, where the key
@@ -34,15 +34,34 @@ Output: one folder in the render-shard layout, so
 
 from __future__ import annotations
 
-import json
+import argparse
 import os
-import shutil
 import zlib
 from pathlib import Path
 
 import numpy as np
 
 from stages.errors import InputError
+from stages.facemodel import load
+from stages.render.config import (
+    SEGMENTATION_CLASSES,
+    TEXTURE_KINDS,
+    available_hdris,
+    resolve_config,
+)
+from stages.render.images import ImageSpec
+from stages.render.job import RenderJob
+from stages.render.outputs import write_tables
+from stages.render.resume import partial_path
+from stages.render.sampling import (
+    head_transform,
+    intrinsics,
+    look_at_camera,
+    sample_params,
+    world_to_camera,
+)
+from stages.render.textures import check_textures
+from stages.simulate.truth import read_manifest, truth_paths
 
 __all__ = ["eye_state_of_weights", "list_scans", "render_analog", "truth_textures"]
 
@@ -87,8 +106,6 @@ def list_scans(scans_dir, identities=None) -> list[tuple[str, str, dict]]:
     Only identities whose folder has ``truth/`` (a simulated library) are listed; a real scan
     library has no truth and cannot make this set.
     """
-    from stages.simulate.truth import read_manifest
-
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise InputError("scan library folder not found", scans_dir)
@@ -119,9 +136,6 @@ def truth_textures(identity_dir, scan: str, tiles) -> dict:
     The true albedo and displacement of ``scan`` serve as neutral, compressed and expanded
     maps, so the render's tension blend leaves them unchanged.
     """
-    from stages.render.config import TEXTURE_KINDS
-    from stages.simulate.truth import truth_paths
-
     paths = truth_paths(identity_dir, scan, list(tiles))
     for key in ("albedo", "displacement"):
         for t, p in paths[key].items():
@@ -134,6 +148,7 @@ def truth_textures(identity_dir, scan: str, tiles) -> dict:
 
 
 def _vertices(identity_dir: Path, scan: str, n_vertices: int) -> np.ndarray:
+    """(V, 3) float64: the true mesh of a scan (InputError when missing or of another model)."""
     path = identity_dir / "truth" / scan / "vertices.npy"
     if not path.is_file():
         raise InputError("true mesh of the scan is missing", path)
@@ -186,35 +201,23 @@ def render_analog(
     dict
         ``dir``, ``images`` (count), ``eye_states`` (state -> count).
     """
-    import stages.render.blender  # noqa: F401 - bpy first (before anything that may load pymeshlab)
-    from stages.render.config import available_hdris, resolve_config
-    from stages.render.shard import RenderClock, build_scene, render_images, replace_dir
-
     if int(views) < 0 or int(other_views) < 0 or int(views) + int(other_views) == 0:
         raise InputError(
             f"views ({views}) and other_views ({other_views}) must be >= 0, not both 0"
         )
     cfg = resolve_config(config)
     if model is None:
-        from stages.facemodel import load
-
         model = load(model_path)
     scans_dir = Path(scans_dir)
     plan, textures = _plan(scans_dir, list_scans(scans_dir, identities), model, views, other_views)
     hdris = available_hdris()
 
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    stage = tmp / ".textures"
-    scene = None
-    try:
-        scene = build_scene(model, cfg)  # the render shards' scene: eyes, hidden materials
-        specs = _analog_specs(model, cfg, scans_dir, plan, textures, hdris, stage, seed)
-
-        eta = RenderClock(len(plan))
+    stage = os.path.join(partial_path(out_dir), ".textures")
+    with RenderJob(model, cfg, stage=stage, finals={"base": out_dir}) as job:
+        job.open_scene()  # the render shards' scene: eyes, hidden materials
+        specs = _analog_specs(job, scans_dir, plan, textures, hdris, seed)
+        eta = job.start_clock(len(plan))
 
         def describe(k, spec, variant, seconds):
             scan = f"{spec.info['identity']}/{spec.info['scan']}"
@@ -223,23 +226,17 @@ def render_analog(
                 f"{eta.tick(seconds)}"
             )
 
-        folders = {"base": os.fspath(tmp)}
         # normals and segmentation: the normals experiment's truth; weights: the true mesh's
         # compression, which picks its wrinkle pixels
         outputs = ("image", "normal", "segmentation", "landmarks", "weights")
-        done = render_images(
-            scene, model, specs, folders, outputs=outputs, describe=describe, progress=progress
-        )
+        done = job.render(specs, outputs=outputs, describe=describe, progress=progress)
         rows = [_analog_row(k, im) for k, im in enumerate(done["images"])]
-        counts = _write_analog_tables(
-            model, cfg, tmp, rows, done["rgb"]["base"], seed, views, other_views
+        counts = {s: sum(r["eye_state"] == s for r in rows) for s in KIND_OF_EYE_STATE}
+        manifest = _analog_manifest(model, seed, views, other_views, counts, cfg)
+        write_tables(
+            job.folders["base"], rows, done["rgb"]["base"], cfg["contact_sheet_columns"], manifest
         )
-        shutil.rmtree(stage, ignore_errors=True)
-        replace_dir(os.fspath(tmp), os.fspath(out_dir))
-    finally:
-        if scene is not None:
-            scene.close()
-        shutil.rmtree(tmp, ignore_errors=True)
+        job.commit()
     return {"dir": os.fspath(out_dir), "images": len(rows), "eye_states": counts}
 
 
@@ -252,10 +249,8 @@ def _plan(scans_dir: Path, scans, model, views, other_views):
         ``views`` images per blink, wink or squint scan, ``other_views`` per other scan.
     textures : dict
         ``(identity, scan)`` -> :func:`truth_textures` (checked by
-        :func:`stages.render.shard.check_textures`).
+        :func:`stages.render.textures.check_textures`).
     """
-    from stages.render.shard import check_textures
-
     tiles = list(model.skin_tiles)
     plan = []
     for identity, scan, weights in scans:
@@ -267,26 +262,15 @@ def _plan(scans_dir: Path, scans, model, views, other_views):
     return plan, textures
 
 
-def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Path, seed):
-    """:class:`~stages.render.shard.ImageSpec` of every planned image, one at a time.
+def _analog_specs(job: RenderJob, scans_dir: Path, plan, textures, hdris, seed):
+    """:class:`~stages.render.images.ImageSpec` of every planned image, one at a time.
 
     The scan's true mesh, posed and framed as :func:`~stages.render.sampling.sample_params`
     draws for the image's key. Its tension weights against the true neutral (``tension`` of
     the render config) are passed on for the ``_weights.npz`` output only: every staged map is
     the truth map, so the blend they drive gives the truth map whatever their values.
     """
-    from stages.render.sampling import (
-        head_transform,
-        intrinsics,
-        look_at_camera,
-        sample_params,
-        world_to_camera,
-    )
-    from stages.render.shard import ImageSpec
-    from stages.tension import TensionParams, VertexGraph, tension_weights
-
-    tparams = TensionParams.from_dict(cfg.get("tension"))
-    graph = VertexGraph(model.edges, model.n_vertices)
+    model, cfg = job.model, job.cfg
     rest_cache = {}
     for k, (identity, scan, state, view) in enumerate(plan):
         key = zlib.crc32(f"{identity}/{scan}/{view}".encode())
@@ -295,18 +279,16 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
             rest_cache[identity] = _vertices(scans_dir / identity, "neutral", model.n_vertices)
         deformed = _vertices(scans_dir / identity, scan, model.n_vertices)
         rot, centre = head_transform(model, rest_cache[identity], p)
-        _, comp, expa = tension_weights(
-            rest_cache[identity], deformed[None], model.edges, tparams, graph
-        )
+        comp, expa = job.tension.weights(rest_cache[identity], deformed)
         cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
         yield ImageSpec(
             stem=f"{k:06d}",
             texture_key=(identity, scan),
             textures=textures[(identity, scan)],
-            stage_dir=os.fspath(stage / identity / scan),
+            stage_dir=os.path.join(job.stage, identity, scan),
             world=(deformed - centre) @ rot.T,
-            compression=np.ascontiguousarray(comp[0], np.float32),
-            expansion=np.ascontiguousarray(expa[0], np.float32),
+            compression=comp,
+            expansion=expa,
             camera_matrix=cam,
             world_to_camera=world_to_camera(cam),
             K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),
@@ -320,8 +302,8 @@ def _analog_specs(model, cfg, scans_dir: Path, plan, textures, hdris, stage: Pat
 
 
 def _analog_row(k: int, image: dict) -> dict:
-    """The ``metadata.csv`` row of the ``k``-th image (a :func:`~stages.render.shard.render_images`
-    record)."""
+    """The ``metadata.csv`` row of the ``k``-th image (a
+    :func:`~stages.render.images.render_images` record)."""
     info, p = image["info"], image["info"]["params"]
     return {
         "index": k,
@@ -336,22 +318,9 @@ def _analog_row(k: int, image: dict) -> dict:
     }
 
 
-def _write_analog_tables(model, cfg, folder: Path, rows, sheet, seed, views, other_views) -> dict:
-    """``metadata.csv``, ``contact_sheet.png`` and ``manifest.json``; eye state -> count."""
-    import pandas as pd
-
-    from stages.imageio import write_image
-    from stages.io import write_text
-    from stages.render.config import SEGMENTATION_CLASSES
-    from stages.render.shard import contact_sheet
-
-    pd.DataFrame(rows).to_csv(folder / "metadata.csv", index=False)
-    write_image(
-        os.fspath(folder / "contact_sheet.png"),
-        contact_sheet(sheet, cfg["contact_sheet_columns"]) / 255.0,
-    )
-    counts = {s: sum(r["eye_state"] == s for r in rows) for s in KIND_OF_EYE_STATE}
-    manifest = {
+def _analog_manifest(model, seed, views, other_views, counts: dict, cfg: dict) -> dict:
+    """``manifest.json`` of the set (``counts``: eye state -> images)."""
+    return {
         "set": "real_analog",
         "what": "simulated scans rendered with their true meshes and true textures "
         "(truth/), not the pipeline's wrinkle maps",
@@ -365,16 +334,12 @@ def _write_analog_tables(model, cfg, folder: Path, rows, sheet, seed, views, oth
         "classes": {str(k): n for k, n in SEGMENTATION_CLASSES.items()},
         "config": {k: val for k, val in cfg.items() if k != "threads"},  # not --cores
     }
-    write_text(os.fspath(folder / "manifest.json"), json.dumps(manifest, indent=1))
-    return counts
 
 
 def main(argv=None) -> None:
-    """``python -m stages.evaluate.analog --scans results/scans --model ... --out ...``."""
-    import argparse
-
+    """``python -m stages.render.analog --scans results/scans --model ... --out ...``."""
     ap = argparse.ArgumentParser(
-        prog="python -m stages.evaluate.analog", description=__doc__.splitlines()[0]
+        prog="python -m stages.render.analog", description=__doc__.splitlines()[0]
     )
     ap.add_argument("--scans", required=True, help="simulated scan library (results/scans)")
     ap.add_argument("--model", required=True, help="face_model.npz the library was made from")

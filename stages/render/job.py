@@ -1,0 +1,114 @@
+"""One render job: the set-up that the shards, the showcase and the real-analog set share.
+
+A :class:`RenderJob` holds the face model, the resolved render config, the tension set-up
+(:class:`~stages.render.images.ImageTension`), the texture staging folder, the job's atomic
+output folders and, once built, the Cycles scene. An entry point validates its inputs, builds
+the job, opens its scene (bpy loads there), describes its images
+(:class:`~stages.render.images.ImageSpec`), renders them (:meth:`RenderJob.render`), writes
+its tables and commits the folders::
+
+    with RenderJob(model, cfg, stage=stage, finals={"base": out_dir}) as job:
+        job.open_scene()
+        done = job.render(specs, describe=describe)
+        ...  # tables into job.folders["base"]
+        job.commit()
+
+Leaving the ``with`` block closes the scene and removes the staging and partial folders
+(after :meth:`RenderJob.commit` the partial folders are the final ones, moved into place).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+from stages.render.images import ImageTension, RenderClock, render_images
+from stages.render.outputs import IMAGE_OUTPUTS
+from stages.render.resume import partial_dirs, replace_dir
+from stages.render.scene import build_scene
+
+
+class RenderJob:
+    """The model, config, scene, tension, staging and output folders of one render job.
+
+    Parameters
+    ----------
+    model : FaceModel
+    cfg : dict
+        Resolved render config (:func:`stages.render.config.resolve_config`).
+    stage : path
+        Folder the textures are staged in (:func:`stages.render.textures.stage_udim`);
+        removed when the job ends.
+    finals : dict, optional
+        variant -> the final output folder. Each gets a fresh partial folder
+        (:func:`stages.render.resume.partial_dirs`, made here) that the job writes into and
+        :meth:`commit` moves into place.
+    log : callable
+        Receives the scene's messages (the device it renders on).
+
+    Attributes
+    ----------
+    folders : dict
+        variant -> the partial folder the job writes.
+    tension : ImageTension
+        The tension set-up of the model under ``cfg``: :meth:`ImageTension.weights` gives an
+        image's per-vertex wrinkle weights.
+    scene : stages.render.blender.Scene or None
+        The scene, once :meth:`open_scene` built it.
+    clock : RenderClock or None
+        The clock of :meth:`start_clock`.
+    """
+
+    def __init__(self, model, cfg: dict, *, stage, finals: dict | None = None, log=print):
+        self.model = model
+        self.cfg = cfg
+        self.stage = os.fspath(stage)
+        self.log = log
+        self.finals = {v: os.fspath(p) for v, p in (finals or {}).items()}
+        self.tension = ImageTension.of(model, cfg)
+        self.folders = partial_dirs(self.finals)
+        self.scene = None
+        self.clock = None
+
+    def __enter__(self) -> RenderJob:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def open_scene(self):
+        """Build the Cycles scene of the model (bpy loads here: inputs are checked by now)."""
+        self.scene = build_scene(self.model, self.cfg, log=self.log)
+        return self.scene
+
+    def start_clock(self, total: int) -> RenderClock:
+        """A :class:`~stages.render.images.RenderClock` of ``total`` renders, started now."""
+        self.clock = RenderClock(total)
+        return self.clock
+
+    def render(self, specs, *, outputs=IMAGE_OUTPUTS, describe, progress=print, kept=None):
+        """:func:`~stages.render.images.render_images` of ``specs`` into :attr:`folders`."""
+        return render_images(
+            self.scene,
+            self.model,
+            specs,
+            self.folders,
+            outputs=outputs,
+            describe=describe,
+            progress=progress,
+            kept=kept,
+        )
+
+    def commit(self) -> None:
+        """Remove the staged textures and move every partial folder to its final place."""
+        shutil.rmtree(self.stage, ignore_errors=True)
+        for v, final in self.finals.items():
+            replace_dir(self.folders[v], final)
+
+    def close(self) -> None:
+        """Close the scene; remove the staging folder and what is left of the partial ones."""
+        if self.scene is not None:
+            self.scene.close()
+        shutil.rmtree(self.stage, ignore_errors=True)
+        for d in self.folders.values():
+            shutil.rmtree(d, ignore_errors=True)
