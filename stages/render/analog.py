@@ -35,6 +35,7 @@ Output: one folder in the render-shard layout, so
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import zlib
 from pathlib import Path
@@ -50,7 +51,7 @@ from stages.render.config import (
     resolve_config,
 )
 from stages.render.images import ImageSpec
-from stages.render.job import RenderJob
+from stages.render.job import RenderJob, settings_of
 from stages.render.outputs import write_tables
 from stages.render.resume import partial_path
 from stages.render.sampling import (
@@ -63,7 +64,13 @@ from stages.render.sampling import (
 from stages.render.textures import check_textures
 from stages.simulate.truth import read_manifest, truth_paths
 
-__all__ = ["eye_state_of_weights", "list_scans", "render_analog", "truth_textures"]
+__all__ = [
+    "AnalogPlan",
+    "eye_state_of_weights",
+    "list_scans",
+    "render_analog",
+    "truth_textures",
+]
 
 #: Eye-shape weight from which an eye counts as closed (blink) or narrowed (squint).
 CLOSED_AT = 0.5
@@ -162,18 +169,35 @@ def _vertices(identity_dir: Path, scan: str, n_vertices: int) -> np.ndarray:
     return v.astype(np.float64)
 
 
+@dataclasses.dataclass(frozen=True)
+class AnalogPlan:
+    """Which scans the real-analog set renders and how often.
+
+    Attributes
+    ----------
+    views, other_views : int
+        Renders per blink/wink/squint scan and per other scan (0 leaves those out).
+    identities : list of str, optional
+        Restrict to these identities.
+    seed : int
+    """
+
+    views: int = 2
+    other_views: int = 1
+    identities: object = None
+    seed: int = 0
+
+
 def render_analog(
     scans_dir,
     model_path,
     out_dir,
+    plan: AnalogPlan | None = None,
     *,
-    views: int = 2,
-    other_views: int = 1,
-    identities=None,
-    seed: int = 0,
     config: dict | None = None,
     model=None,
     progress=print,
+    **plan_fields,
 ) -> dict:
     """Render the real-analog set into ``out_dir`` (replaced atomically when complete).
 
@@ -185,11 +209,9 @@ def render_analog(
         The ``face_model.npz`` the library was simulated from.
     out_dir : path
         Output folder (render-shard layout, see the module docstring).
-    views, other_views : int
-        Renders per blink/wink/squint scan and per other scan (0 leaves those out).
-    identities : list of str, optional
-        Restrict to these identities.
-    seed : int
+    plan : AnalogPlan, optional
+        Views per scan, identities and seed; or give its fields as keywords instead
+        (``views=``, ``other_views=``, ``identities=``, ``seed=``).
     config : dict, optional
         The ``render`` config section (:func:`stages.render.resolve_config`); its expression
         settings are not used (the expressions are the scans').
@@ -201,6 +223,8 @@ def render_analog(
     dict
         ``dir``, ``images`` (count), ``eye_states`` (state -> count).
     """
+    plan = settings_of(AnalogPlan, plan, plan_fields, "render_analog")
+    views, other_views, seed = plan.views, plan.other_views, plan.seed
     if int(views) < 0 or int(other_views) < 0 or int(views) + int(other_views) == 0:
         raise InputError(
             f"views ({views}) and other_views ({other_views}) must be >= 0, not both 0"
@@ -209,20 +233,21 @@ def render_analog(
     if model is None:
         model = load(model_path)
     scans_dir = Path(scans_dir)
-    plan, textures = _plan(scans_dir, list_scans(scans_dir, identities), model, views, other_views)
+    scans = list_scans(scans_dir, plan.identities)
+    images, textures = _image_plan(scans_dir, scans, model, views, other_views)
     hdris = available_hdris()
 
     out_dir = Path(out_dir)
     stage = os.path.join(partial_path(out_dir), ".textures")
     with RenderJob(model, cfg, stage=stage, finals={"base": out_dir}) as job:
         job.open_scene()  # the render shards' scene: eyes, hidden materials
-        specs = _analog_specs(job, scans_dir, plan, textures, hdris, seed)
-        eta = job.start_clock(len(plan))
+        specs = _analog_specs(job, scans_dir, images, textures, hdris, seed)
+        eta = job.start_clock(len(images))
 
         def describe(k, spec, variant, seconds):
             scan = f"{spec.info['identity']}/{spec.info['scan']}"
             return (
-                f"real-analog: image {k + 1}/{len(plan)} ({scan}, {spec.info['state']}) "
+                f"real-analog: image {k + 1}/{len(images)} ({scan}, {spec.info['state']}) "
                 f"{eta.tick(seconds)}"
             )
 
@@ -240,7 +265,7 @@ def render_analog(
     return {"dir": os.fspath(out_dir), "images": len(rows), "eye_states": counts}
 
 
-def _plan(scans_dir: Path, scans, model, views, other_views):
+def _image_plan(scans_dir: Path, scans, model, views, other_views):
     """The images to render, ``(identity, scan, eye state, view)``, and each scan's truth maps.
 
     Returns

@@ -21,6 +21,13 @@ import OpenImageIO as oiio
 from mathutils import Matrix, Vector
 
 from stages.render import blender_styles as styles
+from stages.render.blender_nodes import (
+    displacement_method,
+    math_node,
+    smoothstep,
+    socket,
+    vector_math_node,
+)
 from stages.render.blender_styles import other_material_style  # noqa: F401
 from stages.render.config import SEGMENTATION_CLASSES
 
@@ -70,41 +77,6 @@ def pick_gpu(prefs, backends=GPU_BACKENDS):
             return backend, [d.name for d in found]
     prefs.compute_device_type = "NONE"
     return None
-
-
-def _displacement_method(displacement: dict) -> str:
-    """Cycles' ``Material.displacement_method`` for the ``render.displacement`` section.
-
-    True displacement alone shades every micropolygon with its own flat normal: at a dicing
-    rate of a pixel or two the normals pass shows the facets as bands across the skin. With
-    ``bump`` (the default) Cycles' "displacement and bump" keeps the displaced geometry and
-    shades it with the displacement maps' bump on the smooth normals, so silhouettes, depth
-    and the shading normals all follow the maps.
-    """
-    if displacement["method"] in ("adaptive", "fixed"):
-        return "BOTH" if displacement["bump"] else "DISPLACEMENT"
-    return "BUMP"
-
-
-def _socket(sockets, identifier: str):
-    """The socket of a node with this identifier (names repeat: a Mix node has three "A")."""
-    for sock in sockets:
-        if sock.identifier == identifier:
-            return sock
-    raise KeyError(f"no socket {identifier!r}; have {[s.identifier for s in sockets]}")
-
-
-def _smoothstep(nt, value, at: float, width: float):
-    """Output socket: 0 below ``at - width / 2``, 1 above ``at + width / 2``, smooth between."""
-    node = nt.nodes.new("ShaderNodeMapRange")
-    node.interpolation_type = "SMOOTHSTEP"
-    node.clamp = True
-    nt.links.new(value, _socket(node.inputs, "Value"))
-    _socket(node.inputs, "From Min").default_value = at - width / 2
-    _socket(node.inputs, "From Max").default_value = at + width / 2
-    _socket(node.inputs, "To Min").default_value = 0.0
-    _socket(node.inputs, "To Max").default_value = 1.0
-    return _socket(node.outputs, "Result")
 
 
 @contextlib.contextmanager
@@ -329,13 +301,13 @@ class Scene:
             edge = styles.EYE_EDGE_DEG
         if kind == "iris_pupil":
             # base colour: pupil inside PUPIL_DEG, the iris outside (soft edge)
-            inside = _smoothstep(nt, angle.outputs["Fac"], styles.PUPIL_DEG, edge)
+            inside = smoothstep(nt, angle.outputs["Fac"], styles.PUPIL_DEG, edge)
             mix = nodes.new("ShaderNodeMix")
             mix.data_type = "RGBA"
-            links.new(inside, _socket(mix.inputs, "Factor_Float"))
-            _socket(mix.inputs, "A_Color").default_value = (*styles.pupil_style()[0], 1.0)
-            _socket(mix.inputs, "B_Color").default_value = (*colour, 1.0)
-            links.new(_socket(mix.outputs, "Result_Color"), bsdf.inputs["Base Color"])
+            links.new(inside, socket(mix.inputs, "Factor_Float"))
+            socket(mix.inputs, "A_Color").default_value = (*styles.pupil_style()[0], 1.0)
+            socket(mix.inputs, "B_Color").default_value = (*colour, 1.0)
+            links.new(socket(mix.outputs, "Result_Color"), bsdf.inputs["Base Color"])
         elif kind in ("cornea", "clear"):
             # clear film: transparent with a Fresnel-weighted gloss; a cornea is that inside
             # the limbus and the sclera outside it (soft edge)
@@ -345,16 +317,16 @@ class Scene:
             fresnel = nodes.new("ShaderNodeFresnel")
             fresnel.inputs["IOR"].default_value = styles.CORNEA_IOR
             film = nodes.new("ShaderNodeMixShader")
-            links.new(fresnel.outputs["Fac"], _socket(film.inputs, "Fac"))
-            links.new(clear.outputs["BSDF"], _socket(film.inputs, "Shader"))
-            links.new(gloss.outputs["BSDF"], _socket(film.inputs, "Shader_001"))
+            links.new(fresnel.outputs["Fac"], socket(film.inputs, "Fac"))
+            links.new(clear.outputs["BSDF"], socket(film.inputs, "Shader"))
+            links.new(gloss.outputs["BSDF"], socket(film.inputs, "Shader_001"))
             surface = film.outputs["Shader"]
             if kind == "cornea":
-                outside = _smoothstep(nt, angle.outputs["Fac"], styles.LIMBUS_DEG, edge)
+                outside = smoothstep(nt, angle.outputs["Fac"], styles.LIMBUS_DEG, edge)
                 mix = nodes.new("ShaderNodeMixShader")
-                links.new(outside, _socket(mix.inputs, "Fac"))
-                links.new(surface, _socket(mix.inputs, "Shader"))
-                links.new(bsdf.outputs["BSDF"], _socket(mix.inputs, "Shader_001"))
+                links.new(outside, socket(mix.inputs, "Fac"))
+                links.new(surface, socket(mix.inputs, "Shader"))
+                links.new(bsdf.outputs["BSDF"], socket(mix.inputs, "Shader_001"))
                 surface = mix.outputs["Shader"]
             links.new(surface, nodes["Material Output"].inputs["Surface"])
         if kind == "clear":  # the surface behind gives the pixel's class
@@ -374,7 +346,7 @@ class Scene:
             return self._skin
         mat = bpy.data.materials.new(name)
         d = self.config["displacement"]["method"]
-        mat.displacement_method = _displacement_method(self.config["displacement"])
+        mat.displacement_method = displacement_method(self.config["displacement"])
         nt = mat.node_tree
         nodes, links = nt.nodes, nt.links
         bsdf = nodes["Principled BSDF"]
@@ -402,21 +374,10 @@ class Scene:
             self._gains[channel] = g
 
         def math(op, a, b):
-            n = nodes.new("ShaderNodeMath")
-            n.operation = op
-            links.new(a, _socket(n.inputs, "Value"))
-            links.new(b, _socket(n.inputs, "Value_001"))
-            return _socket(n.outputs, "Value")
+            return math_node(nt, op, a, b)
 
         def vmath(op, a, b, scale=None):
-            n = nodes.new("ShaderNodeVectorMath")
-            n.operation = op
-            links.new(a, _socket(n.inputs, "Vector"))
-            if scale is not None:
-                links.new(scale, _socket(n.inputs, "Scale"))
-            else:
-                links.new(b, _socket(n.inputs, "Vector_001"))
-            return _socket(n.outputs, "Vector")
+            return vector_math_node(nt, op, a, b, scale)
 
         blended = {}
         for channel in ("albedo", "displacement"):

@@ -28,6 +28,31 @@ from stages.render.resume import partial_dirs, replace_dir
 from stages.render.scene import build_scene
 
 
+def settings_of(cls, settings, fields: dict, what: str):
+    """``settings``, or a ``cls`` (a settings dataclass) made of ``fields``; not both.
+
+    Parameters
+    ----------
+    cls : type
+        The frozen dataclass of an entry point's settings.
+    settings : cls or None
+    fields : dict
+        Keyword arguments naming fields of ``cls``.
+    what : str
+        The entry point (for the error).
+
+    Raises
+    ------
+    TypeError
+        Both given, or a field that ``cls`` does not have.
+    """
+    if settings is None:
+        return cls(**fields)
+    if fields:
+        raise TypeError(f"{what} got a {cls.__name__} and its fields {sorted(fields)}")
+    return settings
+
+
 class RenderJob:
     """The model, config, scene, tension, staging and output folders of one render job.
 

@@ -47,7 +47,7 @@ from stages.render.config import (
     resolve_config,
 )
 from stages.render.images import ImageSpec
-from stages.render.job import RenderJob
+from stages.render.job import RenderJob, settings_of
 from stages.render.outputs import write_tables
 from stages.render.resume import remove_stale_partials, reuse_intact
 from stages.render.sampling import image_geometry, sample_params
@@ -154,8 +154,6 @@ def render_shard(
     progress : callable
         Receives the log lines: the scene's device, then one line per image and variant with
         its seconds, the mean so far and the time left (renders left times that mean).
-    **plan_fields
-        The fields of :class:`ShardPlan` when ``plan`` is not given.
 
     Returns
     -------
@@ -170,22 +168,15 @@ def render_shard(
         unknown key), bad shard numbers, missing or malformed texture, a model without UVs.
     """
     t_start = time.perf_counter()
-    if plan is None:
-        plan = ShardPlan(**plan_fields)
-    elif plan_fields:
-        raise TypeError(f"render_shard got a plan and plan fields {sorted(plan_fields)}")
+    plan = settings_of(ShardPlan, plan, plan_fields, "render_shard")
     variants = check_variants(plan.variants)
     cfg = resolve_config(config)
     plan = _checked_plan(plan, variants)
     model = _shard_model(model_path, model)
     textures = check_textures(identity_textures, model.skin_tiles)
     hdri_paths = available_hdris()
-    out_dir = os.fspath(out_dir)
-    remove_stale_partials(out_dir, plan.folder, plan.variants)
-    finals = {v: os.path.join(out_dir, v, plan.folder) for v in plan.variants}
     log = _shard_log(progress, plan.label)
-    stage = os.path.join(out_dir, f".textures-{plan.folder}-{os.getpid()}")
-    with RenderJob(model, cfg, stage=stage, finals=finals, log=log) as job:
+    with _shard_job(model, cfg, os.fspath(out_dir), plan, log) as job:
         kept = _keep_intact(reuse, job.folders, plan.shard, plan.images_per_shard, log)
         scene = job.open_scene()  # bpy loads here: validation passed
         setup = time.perf_counter() - t_start
@@ -199,8 +190,20 @@ def render_shard(
             shutil.rmtree(old, ignore_errors=True)
     result["setup_seconds"] = setup
     result["device"] = scene.device
-    result["dirs"] = finals
+    result["dirs"] = job.finals
     return result
+
+
+def _shard_job(model, cfg: dict, out_dir: str, plan: ShardPlan, log) -> RenderJob:
+    """The shard's render job: ``<out_dir>/<variant>/<shard>`` folders, staging in ``out_dir``.
+
+    What a killed render of the shard left is removed first
+    (:func:`~stages.render.resume.remove_stale_partials`).
+    """
+    remove_stale_partials(out_dir, plan.folder, plan.variants)
+    finals = {v: os.path.join(out_dir, v, plan.folder) for v in plan.variants}
+    stage = os.path.join(out_dir, f".textures-{plan.folder}-{os.getpid()}")
+    return RenderJob(model, cfg, stage=stage, finals=finals, log=log)
 
 
 def _check_shard_numbers(shard, n_shards, images_per_shard) -> None:

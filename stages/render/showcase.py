@@ -38,7 +38,7 @@ from stages.render.figure import (
     variant_difference,
     write_figure,
 )
-from stages.render.job import RenderJob
+from stages.render.job import RenderJob, settings_of
 from stages.render.sampling import MODEL_TO_WORLD, intrinsics, look_at_camera, world_to_camera
 from stages.render.textures import check_textures, stage_udim
 
@@ -365,10 +365,7 @@ def render_showcase(
         Before anything renders: a missing or malformed pool, model or texture, an identity not
         in the pool, an unknown expression or HDRI, a bad size or config.
     """
-    if settings is None:
-        settings = ShowcaseSettings(**fields)
-    elif fields:
-        raise TypeError(f"render_showcase got settings and setting fields {sorted(fields)}")
+    settings = settings_of(ShowcaseSettings, settings, fields, "render_showcase")
     model, weights, textures, cfg, view = _showcase_inputs(
         model_path, pool_path, identity, settings, config=config, root=root, model=model
     )
