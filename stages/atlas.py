@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 
 from stages.facemodel import FaceModel, load
 from stages.facemodel.surface import rasterize_vertex_values
@@ -112,8 +113,6 @@ def run_expression(
 
 def summarize(stats_paths, output, progress=print):
     """Gather per-expression statistics JSON files into one CSV (one row per expression)."""
-    import pandas as pd
-
     rows = []
     for path in stats_paths:  # one small JSON per expression
         with open(path) as fh:

@@ -18,6 +18,7 @@ else:
 
 from stages.evaluate import eyes as EY  # noqa: E402
 from stages.evaluate import model as LM  # noqa: E402
+from stages.evaluate import predict as LP  # noqa: E402
 from stages.evaluate import train as LT  # noqa: E402
 
 SIZE = 96
@@ -111,14 +112,14 @@ def test_eye_model_learns_the_lids_and_checkpoints_are_identical(eyes, tmp_path)
     assert net.eye is not None
     from stages.facemodel.model import resample_polyline
 
-    pred = LM.predict(net, test)
+    pred = LP.predict(net, test)
     truth = {k: resample_polyline(test.eyelids[k], 3) for k in LIDS}
     err = np.mean([np.linalg.norm(pred["eyelids"][k] - truth[k], axis=-1).mean() for k in LIDS])
     mean = np.mean([np.linalg.norm(truth[k] - truth[k].mean(axis=0), axis=-1).mean() for k in LIDS])
     assert err < 0.5 * mean, (err, mean)
     # the face model's own lids, from its 32 px face crop, are far worse
     eye, net.eye = net.eye, None
-    face = LM.predict(net, test)["eyelids"]
+    face = LP.predict(net, test)["eyelids"]
     net.eye = eye
     face_err = np.mean([np.linalg.norm(face[k] - truth[k], axis=-1).mean() for k in LIDS])
     assert err < 0.5 * face_err, (err, face_err)

@@ -18,6 +18,7 @@ else:
     torch = pytest.importorskip("torch", reason="torch not installed (pip install -e '.[eval]')")
 
 from stages.evaluate import model as LM  # noqa: E402
+from stages.evaluate import predict as LP  # noqa: E402
 from stages.evaluate import train as LT  # noqa: E402
 
 TINY = {"crop_size": 32, "channels": [8, 16], "hidden": 32, "eyelid_points": 3, "margin": 0.0}
@@ -122,7 +123,7 @@ def test_training_reduces_the_loss_and_beats_the_mean_shape(dots):
     data, crops, y = dots
     net, losses = LT.fit(crops, y, TINY, {**FAST, "augment": NO_AUG}, seed=1, progress=lambda s: 0)
     assert losses[-1] < 0.5 * losses[0], losses
-    pred = LM.predict(net, data)
+    pred = LP.predict(net, data)
     err = np.abs(pred["landmarks"] - data.landmarks).mean()
     mean_err = np.abs(data.landmarks.mean(axis=0) - data.landmarks).mean()
     assert err < 0.5 * mean_err, (err, mean_err)
@@ -162,7 +163,7 @@ def test_checkpoint_round_trip_and_wrong_architecture(dots, tmp_path):
     LM.save_checkpoint(path, net, meta={"set": "dots"})
     back, meta = LM.load_checkpoint(path, expect_arch=TINY)
     assert meta["set"] == "dots"
-    assert np.allclose(LM.predict(back, data)["landmarks"], LM.predict(net, data)["landmarks"])
+    assert np.allclose(LP.predict(back, data)["landmarks"], LP.predict(net, data)["landmarks"])
     with pytest.raises(InputError, match=r"model\.pt.*another architecture.*channels"):
         LM.load_checkpoint(path, expect_arch={**TINY, "channels": [8, 32]})
     other = tmp_path / "other.pt"

@@ -76,6 +76,31 @@ _RESOURCES = Path(resource_path("eval"))
 # --------------------------------------------------------------------------- .pts files
 
 
+def _pts_header(lines: list, path) -> tuple[dict, int]:
+    """The ``key: value`` header of a ``.pts`` file's lines (keys lower case) and the index of
+    its ``{`` line; InputError naming the file and line for a malformed header."""
+    header: dict[str, str] = {}
+    open_at = None
+    for i, raw in enumerate(lines):
+        line = raw.strip()
+        if not line:
+            continue
+        if line == "{":
+            open_at = i
+            break
+        key, sep, value = line.partition(":")
+        if not sep and _is_number_pair(line.split()):
+            raise InputError("malformed .pts file: no '{' line before the points", path, i + 1)
+        if not sep or not key.strip():
+            raise InputError(
+                f"malformed .pts header line {line!r} (expected 'key: value')", path, i + 1
+            )
+        header[key.strip().lower()] = value.strip()
+    if open_at is None:
+        raise InputError("malformed .pts file: no '{' line opening the points", path)
+    return header, open_at
+
+
 def load_pts(path, n_points: int | None = 68) -> np.ndarray:
     """Read an iBUG ``.pts`` file.
 
@@ -107,25 +132,7 @@ def load_pts(path, n_points: int | None = 68) -> np.ndarray:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read landmark file: {exc}", path) from None
     lines = text.splitlines()
-    header: dict[str, str] = {}
-    open_at = None
-    for i, raw in enumerate(lines):
-        line = raw.strip()
-        if not line:
-            continue
-        if line == "{":
-            open_at = i
-            break
-        key, sep, value = line.partition(":")
-        if not sep and _is_number_pair(line.split()):
-            raise InputError("malformed .pts file: no '{' line before the points", path, i + 1)
-        if not sep or not key.strip():
-            raise InputError(
-                f"malformed .pts header line {line!r} (expected 'key: value')", path, i + 1
-            )
-        header[key.strip().lower()] = value.strip()
-    if open_at is None:
-        raise InputError("malformed .pts file: no '{' line opening the points", path)
+    header, open_at = _pts_header(lines, path)
     if "n_points" not in header:
         raise InputError("malformed .pts header: no 'n_points:' line", path)
     try:

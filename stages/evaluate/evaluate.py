@@ -25,7 +25,10 @@ import numpy as np
 from stages import layout
 from stages.errors import InputError
 from stages.evaluate import metrics as M
+from stages.evaluate.renders import load_shards
 from stages.evaluate.samples import LIDS, LandmarkSet
+from stages.facemodel.model import resample_polyline
+from stages.io import atomic_path
 
 #: Columns of a metrics row (one model on one set).
 COLUMNS = (
@@ -152,8 +155,6 @@ def dlib_available() -> str | None:
 def load_test_set(name: str, spec: dict) -> LandmarkSet:
     """The LandmarkSet of one :func:`plan_test_sets` spec."""
     if spec["kind"] == "renders":
-        from stages.evaluate.renders import load_shards
-
         return load_shards(spec["folders"], name)
     fn = getattr(importlib.import_module(spec["module"]), spec["function"])
     args = [spec["path"]] if spec.get("path") else []
@@ -188,8 +189,6 @@ def score(pred: dict, data: LandmarkSet, closed_aperture: float = 0.01) -> tuple
         ``closed`` (1.0 for a blink or wink image, else 0.0): what the paired intervals of the
         report resample.
     """
-    from stages.facemodel.model import resample_polyline
-
     lm = np.asarray(pred["landmarks"], dtype=np.float64)
     e = M.nme(lm, data.landmarks)
     row = {
@@ -249,9 +248,10 @@ def evaluate_model(
     errors : dict set name -> per-image arrays (:data:`PER_IMAGE`)
     """
     if checkpoint is not None:
-        import torch
+        import torch  # heavy: only when a checkpoint is evaluated (the eval extra)
 
-        from stages.evaluate.model import load_checkpoint, predict
+        from stages.evaluate.model import load_checkpoint  # imports torch
+        from stages.evaluate.predict import predict  # imports torch
 
         torch.set_num_threads(int(threads))
         net, _ = load_checkpoint(os.fspath(checkpoint), expect_arch=arch)
@@ -260,9 +260,8 @@ def evaluate_model(
             return predict(net, data)
 
     elif model_name == "dlib":
-        from stages.evaluate.baselines import DlibLandmarks
-        from stages.evaluate.datasets import eyelids_from_ibug68
-        from stages.facemodel.model import resample_polyline
+        from stages.evaluate.baselines import DlibLandmarks  # imports cv2 (and dlib)
+        from stages.evaluate.datasets import eyelids_from_ibug68  # imports cv2
 
         dlib_model = DlibLandmarks()
         points = int((arch or {}).get("eyelid_points", 7))
@@ -301,9 +300,7 @@ def write_results(rows: list[dict], errors: dict, csv_path, nme_path) -> None:
     Text, not npz: numpy's zip members carry the write time, so npz files of the same numbers
     differ byte for byte between runs.
     """
-    import pandas as pd
-
-    from stages.io import atomic_path
+    import pandas as pd  # heavy: only when results are written (not at the DAG load)
 
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     with atomic_path(csv_path) as tmp:

@@ -26,6 +26,7 @@ from stages.evaluate.model import (
     to_pixels,
 )
 from stages.evaluate.samples import LandmarkSet
+from stages.facemodel.model import resample_polyline
 
 __all__ = ["EYES", "eye_frames", "eye_crops", "eye_targets", "eye_to_pixels", "predict_eyelids"]
 
@@ -76,8 +77,6 @@ def _mirror_x(norm: np.ndarray, n_images: int) -> np.ndarray:
 
 def eye_targets(data: LandmarkSet, arch: dict, frames: np.ndarray) -> np.ndarray:
     """(2N, 2P, 2) normalised targets: each eye's upper then lower lid, resampled at P."""
-    from stages.facemodel.model import resample_polyline
-
     p = int(arch["eyelid_points"])
     pix = np.concatenate(
         [

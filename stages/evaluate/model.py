@@ -11,8 +11,9 @@ interior points of normalised arc length (inner to outer corner), so upper and l
 
 Checkpoints (:func:`save_checkpoint`, :func:`load_checkpoint`) carry :data:`FORMAT`, the
 architecture dict and the weights; loading one with another format or architecture raises one
-:class:`~stages.errors.InputError` naming the file. torch is imported by this module: import
-it only where torch is installed (the ``eval`` extra).
+:class:`~stages.errors.InputError` naming the file. Prediction with the eye model's lids is
+:func:`stages.evaluate.predict.predict`. torch is imported by this module: import it only where
+torch is installed (the ``eval`` extra).
 """
 
 from __future__ import annotations
@@ -20,12 +21,15 @@ from __future__ import annotations
 import io
 import os
 
+import cv2
 import numpy as np
 import torch
 from torch import nn
 
 from stages.errors import InputError
 from stages.evaluate.samples import LIDS, LandmarkSet
+from stages.facemodel.model import resample_polyline
+from stages.io import atomic_path
 from stages.schema import defaults
 
 #: Format tag written into every checkpoint.
@@ -186,8 +190,6 @@ def warp_crop(img: np.ndarray, m: np.ndarray, size: int) -> np.ndarray:
     crop's scale and then warps the small image with the remaining, near-unit similarity. An
     enlarging crop warps bilinearly.
     """
-    import cv2
-
     k = float(m[0, 0])
     warp = {"dsize": (size, size), "flags": cv2.INTER_LINEAR,
             "borderMode": cv2.BORDER_CONSTANT, "borderValue": 0}  # fmt: skip
@@ -213,8 +215,6 @@ def crop_frames(images, frames: list, size: int, grey: bool) -> list:
     ``frames`` is a list of (N, 3) ``ox, oy, side`` arrays (one crop per image and array); every
     image is decoded once. Returns one (N, C, size, size) float32 array per frame set.
     """
-    import cv2
-
     out = [np.zeros((len(images), 1 if grey else 3, size, size), np.float32) for _ in frames]
     flag = cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR
     for i, path in enumerate(images):  # one decode per image file
@@ -244,8 +244,6 @@ def to_pixels(points: np.ndarray, frames: np.ndarray) -> np.ndarray:
 
 def targets(data: LandmarkSet, arch: dict) -> np.ndarray:
     """(N, K, 2) pixel targets: 68 landmarks then every lid resampled at eyelid_points."""
-    from stages.facemodel.model import resample_polyline
-
     if data.eyelids is None:
         raise InputError(f"{data.name}: training needs eyelid polylines; this set has none")
     p = int(arch["eyelid_points"])
@@ -274,8 +272,6 @@ def save_checkpoint(path, model: LandmarkCNN, meta: dict | None = None) -> None:
 
 def write_payload(path, payload: dict) -> None:
     """``torch.save`` a checkpoint dict byte-reproducibly and atomically."""
-    from stages.io import atomic_path
-
     # through a buffer: torch names the zip's root folder after the file, and atomic_path's
     # temporary name is random, so saving to it directly would not be byte-reproducible
     buf = io.BytesIO()
@@ -336,21 +332,6 @@ def load_checkpoint(path, expect_arch: dict | None = None) -> tuple[LandmarkCNN,
         raise InputError(f"weights do not fit the architecture: {first}", path) from None
     model.eval()
     return model, dict(payload.get("meta") or {})
-
-
-def predict(model: LandmarkCNN, data: LandmarkSet, batch_size: int = 64) -> dict:
-    """Predicted pixels for every image: ``landmarks`` (N, 68, 2) and ``eyelids``.
-
-    With an eye model the lids are its predictions in crops around the predicted eyes.
-    """
-    crops, frames = read_crops(data, model.arch)
-    norm = run_batches(model, crops, n_points(model.arch), batch_size)
-    lm, lids = split_points(to_pixels(norm.astype(np.float64), frames), model.arch)
-    if model.eye is not None:
-        from stages.evaluate.eyes import predict_eyelids
-
-        lids = predict_eyelids(model.eye, data, model.arch, lm, batch_size)
-    return {"landmarks": lm, "eyelids": lids}
 
 
 def run_batches(net: nn.Module, crops: np.ndarray, points: int, batch_size: int) -> np.ndarray:

@@ -42,12 +42,17 @@ import os
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+import pandas as pd
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from stages.errors import InputError
+from stages.evaluate.model import read_payload, warp_crop, write_payload
+from stages.evaluate.train import Schedule, run_epochs, set_determinism
+from stages.imageio import read_image
 from stages.schema import defaults
 
 __all__ = [
@@ -203,12 +208,6 @@ def load_normal_set(folders, size: int, progress=print, margin: float = 1.6) -> 
         Naming the file: a missing metadata.csv, image, normal map, segmentation, weights or
         landmark file, or a normal map that is not (H, W, 3) with the image's size.
     """
-    import cv2
-    import pandas as pd
-
-    from stages.evaluate.model import warp_crop
-    from stages.imageio import read_image
-
     images, normals, face, wrinkle, names = [], [], [], [], []
     t0 = time.perf_counter()
     for folder in folders:
@@ -296,18 +295,18 @@ def cosine_loss(pred, true, mask) -> torch.Tensor:
 def fit_unet(data: dict, cfg: dict, seed: int = 0, progress=print) -> tuple[UNet, list[float]]:
     """Train a :class:`UNet` on :func:`load_normal_set` arrays; returns it (eval mode) and the
     mean training loss per epoch."""
-    from stages.evaluate.train import run_epochs, set_determinism
-
     cfg = resolve_normals(cfg)
     set_determinism(seed, cfg["threads"])
     x = _standardise(torch.from_numpy(data["images"]))
     y = torch.from_numpy(np.ascontiguousarray(data["normals"].transpose(0, 3, 1, 2)))
     m = torch.from_numpy(data["face"])
     model = UNet(cfg["channels"], coords=cfg["coords"], batch_norm=cfg["batch_norm"])
-    losses = run_epochs(
-        model, len(x), lambda idx, _gen: cosine_loss(model(x[idx]), y[idx], m[idx]),
+    schedule = Schedule(
         epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
         learning_rate=float(cfg["learning_rate"]), weight_decay=1e-4, seed=seed,
+    )  # fmt: skip
+    losses = run_epochs(
+        model, len(x), lambda idx, _gen: cosine_loss(model(x[idx]), y[idx], m[idx]), schedule,
         label="1 - cos", progress=progress, reports=5,
     )  # fmt: skip
     return model, losses
@@ -325,8 +324,6 @@ def predict_normals(model: UNet, images: np.ndarray, batch: int = 16) -> np.ndar
 
 def save_normals_checkpoint(path, model: UNet, meta: dict | None = None) -> None:
     """Weights, architecture and :data:`FORMAT`, byte-reproducibly and atomically."""
-    from stages.evaluate.model import write_payload
-
     write_payload(
         path,
         {"format": FORMAT, "channels": model.channels, "coords": model.coords,
@@ -337,8 +334,6 @@ def save_normals_checkpoint(path, model: UNet, meta: dict | None = None) -> None
 
 def load_normals_checkpoint(path) -> tuple[UNet, dict]:
     """A U-Net from its checkpoint (eval mode) and its ``meta``; a bad file is an InputError."""
-    from stages.evaluate.model import read_payload
-
     payload = read_payload(path, "normals model", FORMAT)
     model = UNet(
         payload["channels"],

@@ -30,6 +30,21 @@ import os
 import sys
 
 import numpy as np
+import yaml
+from scipy.ndimage import gaussian_filter
+from snakemake.utils import update_config  # the merge of snakemake's --configfile
+
+from stages.evaluate.normals import (
+    angular_error,
+    load_normal_set,
+    load_normals_checkpoint,
+    normal_metrics,
+    predict_normals,
+    resolve_normals,
+)
+from stages.evaluate.renders import split_shards
+from stages.evaluate.stats import paired_difference
+from stages.layout import ANALOG, RESULTS, render_shard
 
 __all__ = [
     "wrinkle_normal_change",
@@ -57,8 +72,6 @@ def wrinkle_normal_change(base_true, full_true, mask) -> dict:
     dict: ``pixels``, ``mean``, ``median``, ``p95`` and ``share_over_1`` / ``share_over_3``
     (the share of the pixels turned by more than 1 and 3 degrees).
     """
-    from stages.evaluate.normals import angular_error
-
     mask = np.asarray(mask, bool)
     a = angular_error(full_true, base_true)[mask]
     if not a.size:
@@ -87,8 +100,6 @@ def high_pass(normals, mask, sigma: float = DETAIL_SIGMA) -> np.ndarray:
     outside the mask do not pull the mean; zero outside the mask. SciPy's Gaussian filter over
     the image axes of the whole stack (mirrored borders, as OpenCV's default).
     """
-    from scipy.ndimage import gaussian_filter
-
     n = np.asarray(normals, np.float32)
     w = np.asarray(mask, bool).astype(np.float32)
     s = float(sigma)
@@ -141,9 +152,6 @@ def oracle_gain(base_model, base_set: dict, full_set: dict) -> dict:
     dict: ``base`` and ``oracle`` (mean errors over the images, degrees) and ``difference``
     (oracle - base, :func:`~stages.evaluate.stats.paired_difference`).
     """
-    from stages.evaluate.normals import normal_metrics, predict_normals
-    from stages.evaluate.stats import paired_difference
-
     if list(base_set["names"]) != list(full_set["names"]):  # "<shard>/<image>", paired
         raise ValueError("oracle_gain: the base and full sets hold different images")
     truth = full_set["normals"]
@@ -167,8 +175,6 @@ def wrinkle_signal(base_folders, full_folders, base_checkpoint, cfg: dict) -> di
     dict: ``change`` (:func:`wrinkle_normal_change`), ``oracle`` (:func:`oracle_gain`),
     ``images``, ``crop_size`` and ``sentence``, a plain statement of both for the report.
     """
-    from stages.evaluate.normals import load_normal_set, load_normals_checkpoint, resolve_normals
-
     cfg = resolve_normals(cfg)
     size, quiet = int(cfg["crop_size"]), (lambda *a: None)
     b = load_normal_set(base_folders, size, quiet, cfg["margin"])
@@ -201,16 +207,6 @@ def report(
     ``change_sizes``: further crop sizes at which to measure the wrinkles' normal change (the
     models are tested at the config's ``crop_size`` only).
     """
-    from stages.evaluate.normals import (
-        load_normal_set,
-        load_normals_checkpoint,
-        predict_normals,
-        resolve_normals,
-    )
-    from stages.evaluate.renders import split_shards
-    from stages.evaluate.stats import paired_difference
-    from stages.layout import ANALOG, RESULTS, render_shard
-
     ev = config.get("evaluate", {})
     cfg = resolve_normals({k: v for k, v in ev.get("normals", {}).items() if k != "enabled"})
     count = int(config.get("render_shards", {}).get("count", 2))
@@ -254,8 +250,6 @@ def report(
 
 
 def main(argv=None) -> int:
-    import yaml
-
     ap = argparse.ArgumentParser(
         prog="python -m stages.evaluate.normals_bound", description=__doc__.split("\n\n")[0]
     )
@@ -264,8 +258,6 @@ def main(argv=None) -> int:
     ap.add_argument("--change-sizes", nargs="*", type=int, default=[],
                     help="further crop sizes at which to measure the wrinkles' normal change")  # fmt: skip
     a = ap.parse_args(argv)
-    from snakemake.utils import update_config  # the merge of snakemake's --configfile
-
     config: dict = {}
     for path in dict.fromkeys(["config/config.yaml", *a.configfile]):
         with open(path, encoding="utf-8") as fh:

@@ -85,7 +85,7 @@ def load_shard(folder, name: str | None = None) -> LandmarkSet:
         the wrong shape, eyelids missing a lid or with a point count that differs between
         images.
     """
-    import pandas as pd
+    import pandas as pd  # heavy: only when a shard is read (not at the DAG load)
 
     folder = Path(folder)
     meta_path = folder / "metadata.csv"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -124,39 +125,53 @@ def fit_regressor(net, crops, y, cfg: dict, seed: int, progress=print, label="L1
         xb, yb = augment(x[idx], t[idx], cfg["augment"], gen)
         return F.l1_loss(net(xb), yb)
 
-    return run_epochs(
-        net, len(x), batch_loss, epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
+    schedule = Schedule(
+        epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]),
         learning_rate=float(cfg["learning_rate"]), weight_decay=float(cfg["weight_decay"]),
-        seed=seed, label=label, progress=progress,
+        seed=seed,
     )  # fmt: skip
+    return run_epochs(net, len(x), batch_loss, schedule, label=label, progress=progress)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The optimisation schedule of :func:`run_epochs`.
+
+    Parameters
+    ----------
+    epochs, batch_size : int
+    learning_rate, weight_decay : float
+        AdamW's peak learning rate (one-cycle) and weight decay.
+    seed : int
+        Seeds the generator of the epochs' orders (and of ``batch_loss``'s draws).
+    """
+
+    epochs: int
+    batch_size: int
+    learning_rate: float
+    weight_decay: float
+    seed: int
 
 
 def run_epochs(
-    model,
-    n: int,
-    batch_loss,
-    *,
-    epochs: int,
-    batch_size: int,
-    learning_rate: float,
-    weight_decay: float,
-    seed: int,
-    label: str,
-    progress=print,
-    reports: int = 10,
+    model, n: int, batch_loss, schedule: Schedule, *, label: str, progress=print, reports: int = 10
 ) -> list[float]:
     """The training loop of the evaluation's networks: AdamW with a one-cycle schedule.
 
     Every epoch visits the ``n`` items in an order drawn from one generator seeded with
-    ``seed``, in mini-batches of ``batch_size``; ``batch_loss(idx, gen)`` returns the mean loss
-    of the items ``idx`` (it may draw augmentation from ``gen``, the same generator). The
-    model is in training mode during the loop and in eval mode after it.
+    ``schedule.seed``, in mini-batches of ``schedule.batch_size``; ``batch_loss(idx, gen)``
+    returns the mean loss of the items ``idx`` (it may draw augmentation from ``gen``, the same
+    generator). The model is in training mode during the loop and in eval mode after it.
 
     Returns
     -------
     list of float
         The mean loss per item of every epoch; ``reports`` of them are printed (``label``).
     """
+    epochs, batch_size, learning_rate = (
+        schedule.epochs, schedule.batch_size, schedule.learning_rate
+    )  # fmt: skip
+    weight_decay, seed = schedule.weight_decay, schedule.seed
     opt = torch.optim.AdamW(model.parameters(), lr=learning_rate, weight_decay=weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(
         opt, max_lr=learning_rate, total_steps=epochs * math.ceil(n / batch_size)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import os
 
+import cv2
 import numpy as np
 
 from stages.errors import InputError
+from stages.io import atomic_path
 
 
 def _read(path) -> np.ndarray:
-    import cv2
-
     img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
     if img is None:
         raise InputError("cannot read preview image", path)
@@ -54,8 +54,6 @@ def mosaic(
     """Images scaled to one height (width padded to the widest), a label above each, in a grid
     that fits ``max_height`` x ``max_width`` (:func:`fit_layout`; ``height`` and ``columns``
     are where it starts)."""
-    import cv2
-
     if not images:
         return np.full((height, height, 3), 255, np.uint8)
     height, columns = fit_layout(
@@ -84,10 +82,6 @@ def mosaic(
 
 def write_mosaic(paths, labels, out_path, height: int = 256, columns: int = 4) -> None:
     """Read the previews, build the mosaic (:func:`mosaic`), write it as PNG (atomically)."""
-    import cv2
-
-    from stages.io import atomic_path
-
     img = mosaic([_read(p) for p in paths], list(labels), height, columns)
     with atomic_path(out_path) as tmp:
         if not cv2.imwrite(tmp, img):

@@ -12,10 +12,12 @@ from __future__ import annotations
 import math
 import os
 
+import cv2
 import numpy as np
 import pandas as pd
 
 from stages.errors import InputError
+from stages.evaluate.stats import paired_difference
 from stages.io import atomic_path, write_text
 from stages.report.tables import MODEL_ORDER, format_markdown, write_html
 
@@ -64,8 +66,6 @@ def normals_tables(metrics: pd.DataFrame, per_image: dict, seed: int = 0):
     ``metrics``: every variant's rows (``variant``, ``set``, metric keys); ``per_image``:
     variant -> long DataFrame (``set``, ``image``, metric keys).
     """
-    from stages.evaluate.stats import paired_difference
-
     out = {}
     for name, group in metrics.groupby("set", sort=True):
         group = group.set_index("variant")
@@ -158,9 +158,7 @@ def write_normals_figure(checkpoints: dict, folders, cfg, out_png, rows: int = 4
     The images are those of ``folders`` with the most wrinkle pixels (up to ``rows``); errors
     are drawn 0 (black) to 45 degrees (white) over face pixels.
     """
-    import cv2
-
-    from stages.evaluate.normals import (
+    from stages.evaluate.normals import (  # imports torch: only for the figure
         angular_error,
         load_normal_set,
         load_normals_checkpoint,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 #: BGR colours of the curves, in model order.
@@ -26,8 +27,6 @@ def ced_curve(errors, threshold: float = 0.10, steps: int = 100) -> tuple[np.nda
 
 def draw_ced(curves: dict, title: str, threshold: float = 0.10, size=(760, 460)) -> np.ndarray:
     """(H, W, 3) uint8 BGR plot of CED curves: ``curves`` model -> per-image NMEs."""
-    import cv2
-
     w, h = size
     img = np.full((h, w, 3), 255, np.uint8)
     left, right, top, bottom = 60, 200, 56, 50
@@ -75,8 +74,6 @@ def draw_ced(curves: dict, title: str, threshold: float = 0.10, size=(760, 460))
 
 def _styled_line(img, pts: np.ndarray, colour, dash) -> None:
     """A polyline through ``pts`` (K, 2), solid (``dash`` None) or dashed ``(on, off)`` px."""
-    import cv2
-
     pts = np.asarray(pts, np.float64)
     if dash is None:
         cv2.polylines(

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 
+import cv2
 import pandas as pd
 
 from stages.errors import InputError
+from stages.io import atomic_path
 from stages.report.figures import write_mosaic
 from stages.report.plots import draw_ced
 from stages.report.tables import MODEL_ORDER, write_tables
@@ -59,19 +62,9 @@ def preview_figures(paths, counts: dict) -> dict:
     return out
 
 
-def write_report(
-    metrics,
-    errors,
-    training,
-    sets,
-    skipped,
-    previews: dict,
-    split,
-    out_tables,
-    out_figures: dict,
-    progress=print,
-) -> None:
-    """Write the tables (CSV, Markdown, summary.md), one CED plot per set and the figures.
+@dataclass(frozen=True)
+class ReportInputs:
+    """What the report is made of.
 
     Parameters
     ----------
@@ -87,15 +80,20 @@ def write_report(
         figure -> (paths, labels); a path that is a folder means its ``contact_sheet.png``.
     split : (train items, test items)
     """
-    import cv2
 
-    from stages.io import atomic_path
+    metrics: list
+    errors: list
+    training: list
+    sets: list
+    skipped: dict
+    previews: dict
+    split: tuple
 
-    rows = pd.concat([pd.read_csv(p) for p in metrics], ignore_index=True) if metrics else None
-    if rows is None or rows.empty:
-        rows = pd.DataFrame(columns=["model", "set"])
+
+def _summary_header(training, split) -> str:
+    """The head of summary.md: what the metrics are, the split, the training table."""
     train_items, test_items = split
-    header = "\n".join(
+    return "\n".join(
         [
             "# Landmark evaluation",
             "",
@@ -112,6 +110,11 @@ def write_report(
             "",
         ]
     )
+
+
+def _per_image_errors(errors, sets) -> tuple[dict, dict]:
+    """``per_model`` (model -> set -> NME array) and ``per_set`` (set -> model -> rows) of the
+    per-image NME CSVs."""
     per_model, per_set = {}, {s: {} for s in sets}
     for path in errors:
         name = os.path.basename(path).removesuffix("_nme.csv")
@@ -120,16 +123,11 @@ def write_report(
         for k, g in table.groupby("set", sort=False):
             if k in per_set:
                 per_set[k][name] = g.reset_index(drop=True)
-    intro = (
-        "NME normalised by the inter-ocular distance; eyelid and eye-opening errors in percent "
-        "of the face box diagonal; closed eyes are those of the blink and wink images. "
-        f"Trained on the render shards {', '.join(train_items)}, tested on "
-        f"{', '.join(test_items)} of every variant."
-    )
-    written = write_tables(
-        rows, out_tables, sets, skipped, header=header, per_image=per_set, intro=intro
-    )
-    progress(f"tables: {len(written)} files in {out_tables}")
+    return per_model, per_set
+
+
+def _write_ced_plots(per_model: dict, sets, out_tables) -> None:
+    """One CED plot per set, ``out_tables/ced_{set}.png``, models in :data:`MODEL_ORDER`."""
     order = sorted(per_model, key=lambda m: MODEL_ORDER.index(m) if m in MODEL_ORDER else 99)
     for s in sets:
         curves = {m: per_model[m][s] for m in order if s in per_model[m]}
@@ -138,6 +136,10 @@ def write_report(
         with atomic_path(out) as tmp:
             if not cv2.imwrite(tmp, img):
                 raise InputError("cannot write the CED plot", out)
+
+
+def _write_figures(previews: dict, out_figures: dict, progress) -> None:
+    """The figure mosaics of the previews, one per entry of ``out_figures``."""
     for fig, out in out_figures.items():
         paths, labels = previews.get(fig, ([], []))
         paths = [os.path.join(p, "contact_sheet.png") if os.path.isdir(p) else p for p in paths]
@@ -146,3 +148,37 @@ def write_report(
         )
         write_mosaic(paths, labels, out, height=height, columns=columns)
         progress(f"figure {fig}: {len(paths)} panels -> {out}")
+
+
+def write_report(inputs: ReportInputs, out_tables, out_figures: dict, progress=print) -> None:
+    """Write the tables (CSV, Markdown, summary.md), one CED plot per set and the figures.
+
+    Parameters
+    ----------
+    inputs : ReportInputs
+        Metrics, per-image errors, training summaries, sets, skipped runs, previews, split.
+    out_tables : path
+        Folder of the tables and CED plots.
+    out_figures : dict
+        figure -> output path of its mosaic.
+    progress : callable
+    """
+    metrics, sets = inputs.metrics, inputs.sets
+    rows = pd.concat([pd.read_csv(p) for p in metrics], ignore_index=True) if metrics else None
+    if rows is None or rows.empty:
+        rows = pd.DataFrame(columns=["model", "set"])
+    train_items, test_items = inputs.split
+    header = _summary_header(inputs.training, inputs.split)
+    per_model, per_set = _per_image_errors(inputs.errors, sets)
+    intro = (
+        "NME normalised by the inter-ocular distance; eyelid and eye-opening errors in percent "
+        "of the face box diagonal; closed eyes are those of the blink and wink images. "
+        f"Trained on the render shards {', '.join(train_items)}, tested on "
+        f"{', '.join(test_items)} of every variant."
+    )
+    written = write_tables(
+        rows, out_tables, sets, inputs.skipped, header=header, per_image=per_set, intro=intro
+    )
+    progress(f"tables: {len(written)} files in {out_tables}")
+    _write_ced_plots(per_model, sets, out_tables)
+    _write_figures(inputs.previews, out_figures, progress)

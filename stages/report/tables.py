@@ -19,6 +19,7 @@ import os
 import numpy as np
 import pandas as pd
 
+from stages.evaluate.stats import paired_difference
 from stages.io import atomic_path, write_text
 
 #: Row order of the tables: the paper's ablation, then the baselines trained on real data.
@@ -101,8 +102,6 @@ def paired_table(per_image: dict, reference: str = "base", seed: int = 0) -> pd.
     whether it excludes zero (percent of the metric's normaliser), and the number of pairs.
     Empty when the reference is missing.
     """
-    from stages.evaluate.stats import paired_difference
-
     if reference not in per_image:
         return pd.DataFrame()
     ref = per_image[reference].set_index("image").sort_index()

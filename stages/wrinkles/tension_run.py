@@ -104,6 +104,21 @@ def _gate_excluded(expression_meshes: dict, progress) -> dict:
     return excluded
 
 
+def _load_expressions(model: FaceModel, expression_meshes: dict, excluded: dict, outputs: dict):
+    """The registered meshes of the expressions not ``excluded``; every one must have an
+    output for every skin tile of the model."""
+    exprs = {
+        e: load_registered(p, model.n_vertices)
+        for e, p in expression_meshes.items()
+        if e not in excluded
+    }  # a few dozen meshes at most
+    for e in exprs:
+        missing = [t for t in model.skin_tiles if t not in outputs.get(e, {})]
+        if missing:
+            raise ValueError(f"outputs lack expression {e!r} tiles {missing}")
+    return exprs
+
+
 def run_tension_maps(
     model,
     neutral_mesh,
@@ -159,15 +174,7 @@ def run_tension_maps(
         raise InputError("no expression meshes given for the tension maps")
     neutral = load_registered(neutral_mesh, model.n_vertices)
     excluded = _gate_excluded(expression_meshes, progress)
-    exprs = {
-        e: load_registered(p, model.n_vertices)
-        for e, p in expression_meshes.items()
-        if e not in excluded
-    }  # a few dozen meshes at most
-    for e in exprs:
-        missing = [t for t in model.skin_tiles if t not in outputs.get(e, {})]
-        if missing:
-            raise ValueError(f"outputs lack expression {e!r} tiles {missing}")
+    exprs = _load_expressions(model, expression_meshes, excluded, outputs)
     try:
         vertex_weights(model, neutral, {e: exprs[e] for e in list(exprs)[:1]}, params)
     except ValueError as exc:  # e.g. zero-length edges in the registered neutral

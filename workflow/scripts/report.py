@@ -9,9 +9,9 @@ from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
-    from stages.report.run import preview_figures, write_report
+    from stages.report.run import ReportInputs, preview_figures, write_report
 
-    write_report(
+    inputs = ReportInputs(
         metrics=list(sm.input.metrics),
         errors=list(sm.input.errors),
         training=list(sm.input.training),
@@ -19,6 +19,9 @@ with stage_run(sm.log[0], job=sm) as progress:
         skipped=dict(sm.params.skipped),
         previews=preview_figures(list(sm.input.previews), dict(sm.params.previews)),
         split=(list(sm.params.train_items), list(sm.params.test_items)),
+    )
+    write_report(
+        inputs,
         out_tables=os.path.dirname(sm.output.summary),
         out_figures={k: sm.output[k] for k in ("atlas", "wrinkles", "graft", "renders")},
         progress=progress,
