@@ -22,6 +22,8 @@ scattergather:
 
 
 include: "workflow/rules/common.smk"
+include: "workflow/rules/resources.smk"
+include: "workflow/rules/heal.smk"
 include: "workflow/rules/facemodel.smk"
 include: "workflow/rules/atlas.smk"
 include: "workflow/rules/simulate.smk"
@@ -31,6 +33,23 @@ include: "workflow/rules/wrinkles.smk"
 include: "workflow/rules/pool.smk"
 include: "workflow/rules/render.smk"
 include: "workflow/rules/evaluate.smk"
+
+
+def all_outputs():
+    """Every product of the configured run, and the outputs healed when the workflow loaded."""
+    return [
+        *healed_outputs(),
+        layout.MODEL,
+        layout.ATLAS_STATS,
+        *atlas_outputs(),
+        *scan_outputs(),
+        *registration_outputs(),
+        layout.evaluation("registration.csv"),
+        *cleaned_outputs(),
+        *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
+        *render_outputs(),
+        *evaluation_outputs(),
+    ]
 
 
 rule all:

@@ -1,15 +1,25 @@
+def atlas_outputs():
+    """The atlas previews of every model expression."""
+    return [layout.atlas(e, "preview.png") for e in ATLAS_EXPRESSIONS]
+
+
 rule tension_atlas:
-    """Per-vertex mesh tension of one model expression and its UV preview (results/atlas/{expression}/)."""
+    """Per-vertex mesh tension of one model expression and its UV preview (atlas/{expression}/)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
     output:
-        tension="results/atlas/{expression}/tension.npz",
-        preview="results/atlas/{expression}/preview.png",
-        stats="results/atlas/{expression}/stats.json",
+        tension=layout.atlas(layout.SCAN, "tension.npz"),
+        preview=layout.atlas(layout.SCAN, "preview.png"),
+        stats=layout.atlas(layout.SCAN, "stats.json"),
     log:
         "logs/tension_atlas/{expression}.log",
     benchmark:
         "benchmarks/tension_atlas/{expression}.tsv"
+    params:
+        code=code_hash("tension_atlas"),
+        tension=config["tension"],
+        preview_size=config["atlas"]["preview_size"],
+        preview_gain=config["atlas"]["preview_gain"],
     group:
         "atlas"
     conda:
@@ -18,25 +28,22 @@ rule tension_atlas:
     resources:
         mem_mb=mem_request(500),
         runtime=runtime_request(5),
-    params:
-        code=code_hash("tension_atlas"),
-        tension=config["tension"],
-        preview_size=config["atlas"]["preview_size"],
-        preview_gain=config["atlas"]["preview_gain"],
     script:
         "../scripts/tension_atlas.py"
 
 
 rule summarize_atlas:
-    """One table of the tension atlas over every expression (results/atlas/stats.csv)."""
+    """One table of the tension atlas over every expression (atlas/stats.csv)."""
     input:
-        stats=expand("results/atlas/{expression}/stats.json", expression=ATLAS_EXPRESSIONS),
+        stats=[layout.atlas(e, "stats.json") for e in ATLAS_EXPRESSIONS],
     output:
-        "results/atlas/stats.csv",
+        layout.ATLAS_STATS,
     log:
         "logs/summarize_atlas/stats.log",
     benchmark:
         "benchmarks/summarize_atlas/stats.tsv"
+    params:
+        code=code_hash("summarize_atlas"),
     group:
         "atlas"
     conda:
@@ -45,7 +52,5 @@ rule summarize_atlas:
     resources:
         mem_mb=mem_request(250),
         runtime=runtime_request(5),
-    params:
-        code=code_hash("summarize_atlas"),
     script:
         "../scripts/summarize_atlas.py"

@@ -1,45 +1,84 @@
+def neutral_override(kind):
+    """Input function: a clean neutral supplied with a real library, if it has one (else none).
+
+    ``<scans>/<identity>/neutral/clean_{albedo,displacement}.<tile>.exr``; both kinds or none.
+    """
+
+    def inputs(wildcards):
+        row = IDENTITY[wildcards.identity]
+        if row["simulated"]:
+            return []
+        folder = os.path.join(row["root"], wildcards.identity, "neutral")
+        files = {
+            k: [os.path.join(folder, f"clean_{k}.{tile}.exr") for tile in TILES]
+            for k in layout.TEXTURE_KINDS
+        }
+        if not any(os.path.exists(p) for paths in files.values() for p in paths):
+            return []
+        return files[kind]  # partly present: the missing ones fail as missing inputs
+
+    return inputs
+
+
+def cleaned_outputs():
+    """The previews of every cleaned expression scan."""
+    return [
+        layout.clean_file(row["identity"], expr, "preview.png")
+        for row in IDENTITY_TABLE
+        for expr in row["expressions"]
+    ]
+
+
+COARSE_MASKS = per_tile(layout.coarse_mask(layout.TILE))
+
+
 rule coarse_mask:
-    """The identity-agnostic coarse mask, hockey mask plus neck, per skin tile (results/masks/coarse.{tile}.png)."""
+    """The identity-agnostic coarse mask, hockey mask plus neck, per skin tile (masks/coarse.{tile}.png)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
     output:
-        per_tile("results/masks/coarse.{tile}.png"),
+        COARSE_MASKS,
     log:
         "logs/coarse_mask/coarse.log",
     benchmark:
         "benchmarks/coarse_mask/coarse.tsv"
-    conda:
-        "../../environment.yml"
-    threads: 1
-    resources:
-        mem_mb=mem_request(300, 100),
-        runtime=runtime_request(5, 0.5),
     params:
         code=code_hash("coarse_mask"),
         size=TEXTURE_SIZE,
         feather_px=config["clean"]["coarse_feather_px"],
         regions=config["clean"]["coarse_regions"],
         user_mask=config["clean"]["coarse_user_mask"],
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=mem_request(300, 100),
+        runtime=runtime_request(5, 0.5),
     script:
         "../scripts/coarse_mask.py"
 
 
 rule fine_mask:
-    """The identity's fine mask: MOG2 of the raw neutral against its clean neutral (results/masks/{identity}/)."""
+    """The identity's fine mask: MOG2 of the raw neutral against its clean neutral (masks/{identity}/)."""
     input:
-        clean_albedo=clean_neutral("albedo"),
-        clean_displacement=clean_neutral("displacement"),
-        raw_albedo=per_tile("results/textures/{identity}/neutral/albedo.{tile}.exr"),
-        raw_displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
-        coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
-        coarse=per_tile("results/masks/coarse.{tile}.png"),
+        clean_albedo=CLEAN_NEUTRAL["albedo"].input,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].input,
+        raw_albedo=baked("albedo", "neutral"),
+        raw_displacement=baked("displacement", "neutral"),
+        coverage=baked("coverage", "neutral"),
+        coarse=COARSE_MASKS,
     output:
-        masks=per_tile("results/masks/{identity}/fine.{tile}.png"),
-        preview="results/masks/{identity}/fine_preview.png",
+        masks=per_tile(layout.fine_mask(layout.IDENTITY, layout.TILE)),
+        preview=layout.fine_preview(layout.IDENTITY),
     log:
         "logs/fine_mask/{identity}.log",
     benchmark:
         "benchmarks/fine_mask/{identity}.tsv"
+    params:
+        code=code_hash("fine_mask"),
+        clean_albedo=CLEAN_NEUTRAL["albedo"].params,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].params,
+        clean=config["clean"]["params"],
     group:
         "wrinkles"
     conda:
@@ -48,35 +87,33 @@ rule fine_mask:
     resources:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("fine_mask"),
-        clean_albedo=clean_albedo_paths,
-        clean_displacement=clean_displacement_paths,
-        clean=config["clean"]["params"],
     script:
         "../scripts/fine_mask.py"
 
 
 rule clean_textures:
-    """One expression's textures with masked texels replaced by the clean neutral (results/textures_clean/{identity}/{expression}/)."""
+    """One expression's textures with masked texels replaced by the clean neutral (textures_clean/{identity}/{expression}/)."""
     input:
-        albedo=per_tile("results/textures/{identity}/{expression}/albedo.{tile}.exr"),
-        displacement=per_tile("results/textures/{identity}/{expression}/displacement.{tile}.exr"),
-        coverage=per_tile("results/textures/{identity}/{expression}/coverage.{tile}.png"),
-        clean_albedo=clean_neutral("albedo"),
-        clean_displacement=clean_neutral("displacement"),
-        coarse=per_tile("results/masks/coarse.{tile}.png"),
-        fine=per_tile("results/masks/{identity}/fine.{tile}.png"),
+        albedo=baked("albedo"),
+        displacement=baked("displacement"),
+        coverage=baked("coverage"),
+        clean_albedo=CLEAN_NEUTRAL["albedo"].input,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].input,
+        coarse=COARSE_MASKS,
+        fine=per_tile(layout.fine_mask(layout.IDENTITY, layout.TILE)),
     output:
-        albedo=per_tile("results/textures_clean/{identity}/{expression}/albedo.{tile}.exr"),
-        displacement=per_tile(
-            "results/textures_clean/{identity}/{expression}/displacement.{tile}.exr"
-        ),
-        preview="results/textures_clean/{identity}/{expression}/preview.png",
+        albedo=baked("albedo", clean=True),
+        displacement=baked("displacement", clean=True),
+        preview=layout.clean_file(layout.IDENTITY, layout.SCAN, "preview.png"),
     log:
         "logs/clean_textures/{identity}/{expression}.log",
     benchmark:
         "benchmarks/clean_textures/{identity}/{expression}.tsv"
+    params:
+        code=code_hash("clean_textures"),
+        clean_albedo=CLEAN_NEUTRAL["albedo"].params,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].params,
+        clean=config["clean"]["params"],
     wildcard_constraints:
         expression=POSED_NAME,
     group:
@@ -87,34 +124,32 @@ rule clean_textures:
     resources:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("clean_textures"),
-        clean_albedo=clean_albedo_paths,
-        clean_displacement=clean_displacement_paths,
-        clean=config["clean"]["params"],
     script:
         "../scripts/clean_textures.py"
 
 
 rule repair_neutral:
-    """The clean neutral: the baked neutral with the artist's edit layer (or, without one, the automatic artefact mask) inpainted, or a supplied clean neutral (results/textures_clean/{identity}/neutral/)."""
+    """The clean neutral: the baked neutral with the artist's edit layer (or, without one, the automatic artefact mask) inpainted, or a supplied clean neutral (textures_clean/{identity}/neutral/)."""
     input:
-        model="results/model/face_model.npz",
-        albedo=per_tile("results/textures/{identity}/neutral/albedo.{tile}.exr"),
-        displacement=per_tile("results/textures/{identity}/neutral/displacement.{tile}.exr"),
-        edit=per_tile("results/textures/{identity}/neutral/edit.{tile}.png"),
-        coverage=per_tile("results/textures/{identity}/neutral/coverage.{tile}.png"),
+        model=layout.MODEL,
+        albedo=baked("albedo", "neutral"),
+        displacement=baked("displacement", "neutral"),
+        edit=baked("edit", "neutral"),
+        coverage=baked("coverage", "neutral"),
         override_albedo=neutral_override("albedo"),
         override_displacement=neutral_override("displacement"),
     output:
-        albedo=per_tile("results/textures_clean/{identity}/neutral/albedo.{tile}.exr"),
-        displacement=per_tile("results/textures_clean/{identity}/neutral/displacement.{tile}.exr"),
-        report="results/textures_clean/{identity}/neutral/repair.json",
-        preview="results/textures_clean/{identity}/neutral/preview.png",
+        albedo=baked("albedo", "neutral", clean=True),
+        displacement=baked("displacement", "neutral", clean=True),
+        report=layout.clean_file(layout.IDENTITY, "neutral", "repair.json"),
+        preview=layout.clean_file(layout.IDENTITY, "neutral", "preview.png"),
     log:
         "logs/repair_neutral/{identity}.log",
     benchmark:
         "benchmarks/repair_neutral/{identity}.tsv"
+    params:
+        code=code_hash("repair_neutral"),
+        auto_mask=config["clean"]["auto_mask"],
     group:
         "wrinkles"
     conda:
@@ -123,8 +158,5 @@ rule repair_neutral:
     resources:
         mem_mb=mem_request(400, 100),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("repair_neutral"),
-        auto_mask=config["clean"]["auto_mask"],
     script:
         "../scripts/repair_neutral.py"

@@ -9,10 +9,10 @@ report: "../report/workflow.rst"
 
 
 rule render_analog:
-    """The real-analog test set: renders of the simulated scans' true meshes, with true lid polylines (results/analog/real_analog/)."""
+    """The real-analog test set: renders of the simulated scans' true meshes, with true lid polylines (analog/real_analog/)."""
     input:
-        model="results/model/face_model.npz",
-        scans=expand("results/scans/{identity}", identity=ANALOG_IDENTITIES),
+        model=layout.MODEL,
+        scans=[layout.scan_folder(i) for i in ANALOG_IDENTITIES],
     output:
         # one folder: a test set in the shards' layout, read as a whole
         directory(ANALOG_DIR),
@@ -20,13 +20,6 @@ rule render_analog:
         "logs/render_analog/real_analog.log",
     benchmark:
         "benchmarks/render_analog/real_analog.tsv"
-    conda:
-        "../../environment.yml"
-    threads: 2
-    resources:
-        mem_mb=4000,
-        runtime=30,
-        tmpdir=job_tmpdir("render_analog"),
     params:
         code=code_hash("render_analog"),
         identities=ANALOG_IDENTITIES,
@@ -35,21 +28,33 @@ rule render_analog:
         seed=config["seed"],
         render=config["render"],
         tension=config["tension"],
+    conda:
+        "../../environment.yml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+        tmpdir=job_tmpdir("render_analog"),
     script:
         "../scripts/render_analog.py"
 
 
 rule train_landmarks:
-    """Trains the landmark CNN on one render variant's training shards (results/landmarks/{variant}/)."""
+    """Trains the landmark CNN on one render variant's training shards (landmarks/{variant}/)."""
     input:
         shards=train_shards,
     output:
-        model="results/landmarks/{variant}/model.pt",
-        summary="results/landmarks/{variant}/train.json",
+        model=layout.landmark_model(layout.VARIANT),
+        summary=layout.landmark_model(layout.VARIANT, "train.json"),
     log:
         "logs/train_landmarks/{variant}.log",
     benchmark:
         "benchmarks/train_landmarks/{variant}.tsv"
+    params:
+        code=code_hash("train_landmarks"),
+        arch=EVAL["model"],
+        train=EVAL["train"],
+        seed=config["seed"],
     wildcard_constraints:
         variant=one_of(VARIANTS),
     conda:
@@ -58,27 +63,28 @@ rule train_landmarks:
     resources:
         mem_mb=3000,
         runtime=30,
-    params:
-        code=code_hash("train_landmarks"),
-        arch=EVAL["model"],
-        train=EVAL["train"],
-        seed=config["seed"],
     script:
         "../scripts/train_landmarks.py"
 
 
 rule evaluate_landmarks:
-    """Landmark and eyelid errors of one trained model or baseline on every test set (results/evaluation/models/)."""
+    """Landmark and eyelid errors of one trained model or baseline on every test set (evaluation/models/)."""
     input:
         checkpoint=model_checkpoint,
         sets=test_set_inputs,
     output:
-        metrics="results/evaluation/models/{model}.csv",
-        errors="results/evaluation/models/{model}_nme.csv",
+        metrics=layout.evaluation("models/{model}.csv"),
+        errors=layout.evaluation("models/{model}_nme.csv"),
     log:
         "logs/evaluate_landmarks/{model}.log",
     benchmark:
         "benchmarks/evaluate_landmarks/{model}.tsv"
+    params:
+        code=code_hash("evaluate_landmarks"),
+        sets=TEST_SETS,
+        arch=EVAL["model"],
+        closed_eye_aperture=EVAL["closed_eye_aperture"],
+        threads=EVAL["train"].get("threads", 1),
     wildcard_constraints:
         model=one_of(EVAL_MODELS),
     conda:
@@ -87,42 +93,36 @@ rule evaluate_landmarks:
     resources:
         mem_mb=3000,
         runtime=20,
-    params:
-        code=code_hash("evaluate_landmarks"),
-        sets=TEST_SETS,
-        arch=EVAL["model"],
-        closed_eye_aperture=EVAL["closed_eye_aperture"],
-        threads=EVAL["train"].get("threads", 1),
     script:
         "../scripts/evaluate_landmarks.py"
 
 
 rule report:
-    """The evaluation summary and tables (results/evaluation/) and the report figures (results/report/)."""
+    """The evaluation summary and tables (evaluation/) and the report figures (report/)."""
     input:
-        metrics=expand("results/evaluation/models/{model}.csv", model=EVAL_MODELS),
-        errors=expand("results/evaluation/models/{model}_nme.csv", model=EVAL_MODELS),
-        training=expand("results/landmarks/{variant}/train.json", variant=VARIANTS),
+        metrics=[layout.evaluation(f"models/{m}.csv") for m in EVAL_MODELS],
+        errors=[layout.evaluation(f"models/{m}_nme.csv") for m in EVAL_MODELS],
+        training=[layout.landmark_model(v, "train.json") for v in VARIANTS],
         previews=[p for paths, _ in REPORT_PREVIEWS.values() for p in paths],
     output:
         summary=report(
-            "results/evaluation/summary.md", category="Metrics", labels={"table": "all sets"}
+            layout.evaluation("summary.md"), category="Metrics", labels={"table": "all sets"}
         ),
         html=report(
-            "results/evaluation/summary.html",
+            layout.evaluation("summary.html"),
             caption="../report/tables.rst",
             category=GLANCE,
             labels={"table": "all sets, with paired differences to base"},
         ),
         tables=[
-            report(f"results/evaluation/{s}.csv", category="Metrics", labels={"table": s})
+            report(layout.evaluation(f"{s}.csv"), category="Metrics", labels={"table": s})
             for s in TEST_SETS
         ],
-        paired=[f"results/evaluation/{s}_paired.csv" for s in TEST_SETS],
-        markdown=[f"results/evaluation/{s}.md" for s in TEST_SETS],
+        paired=[layout.evaluation(f"{s}_paired.csv") for s in TEST_SETS],
+        markdown=[layout.evaluation(f"{s}.md") for s in TEST_SETS],
         ced=[
             report(
-                f"results/evaluation/ced_{s}.png",
+                layout.evaluation(f"ced_{s}.png"),
                 caption="../report/ced.rst",
                 category=GLANCE if s == HEADLINE_SET else "Metrics",
                 labels={"figure": f"CED {s}"},
@@ -130,27 +130,21 @@ rule report:
             for s in TEST_SETS
         ],
         atlas=report(
-            "results/report/atlas.png", caption="../report/atlas.rst", category="Tension atlas"
+            layout.report("atlas.png"), caption="../report/atlas.rst", category="Tension atlas"
         ),
         wrinkles=report(
-            "results/report/wrinkles.png",
+            layout.report("wrinkles.png"),
             caption="../report/wrinkles.rst",
             category="Wrinkle maps",
         ),
-        graft=report("results/report/graft.png", caption="../report/graft.rst", category="Grafting"),
+        graft=report(layout.report("graft.png"), caption="../report/graft.rst", category="Grafting"),
         renders=report(
-            "results/report/renders.png", caption="../report/renders.rst", category="Renders"
+            layout.report("renders.png"), caption="../report/renders.rst", category="Renders"
         ),
     log:
         "logs/report/report.log",
     benchmark:
         "benchmarks/report/report.tsv"
-    conda:
-        "../../environment.yml"
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=10,
     params:
         code=code_hash("report"),
         sets=list(TEST_SETS),
@@ -158,21 +152,31 @@ rule report:
         previews={fig: len(paths) for fig, (paths, _) in REPORT_PREVIEWS.items()},
         train_items=TRAIN_ITEMS,
         test_items=TEST_ITEMS,
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
     script:
         "../scripts/report.py"
 
 
 rule train_normals:
-    """Trains the normals U-Net on one render variant's training shards (results/normals/{variant}/)."""
+    """Trains the normals U-Net on one render variant's training shards (normals/{variant}/)."""
     input:
         shards=train_shards,
     output:
-        model="results/normals/{variant}/model.pt",
-        summary="results/normals/{variant}/train.json",
+        model=layout.normals_model(layout.VARIANT),
+        summary=layout.normals_model(layout.VARIANT, "train.json"),
     log:
         "logs/train_normals/{variant}.log",
     benchmark:
         "benchmarks/train_normals/{variant}.tsv"
+    params:
+        code=code_hash("train_normals"),
+        normals=NORMALS,
+        seed=config["seed"],
     wildcard_constraints:
         variant=one_of(VARIANTS),
     conda:
@@ -181,26 +185,26 @@ rule train_normals:
     resources:
         mem_mb=3000,
         runtime=30,
-    params:
-        code=code_hash("train_normals"),
-        normals=NORMALS,
-        seed=config["seed"],
     script:
         "../scripts/train_normals.py"
 
 
 rule evaluate_normals:
-    """Angular errors of one variant's normals U-Net on every set with true normals (results/evaluation/normals/)."""
+    """Angular errors of one variant's normals U-Net on every set with true normals (evaluation/normals/)."""
     input:
-        checkpoint="results/normals/{variant}/model.pt",
+        checkpoint=layout.normals_model(layout.VARIANT),
         sets=normal_set_inputs,
     output:
-        metrics="results/evaluation/normals/{variant}.csv",
-        per_image="results/evaluation/normals/{variant}_per_image.csv",
+        metrics=layout.evaluation("normals/{variant}.csv"),
+        per_image=layout.evaluation("normals/{variant}_per_image.csv"),
     log:
         "logs/evaluate_normals/{variant}.log",
     benchmark:
         "benchmarks/evaluate_normals/{variant}.tsv"
+    params:
+        code=code_hash("evaluate_normals"),
+        sets=NORMAL_SETS,
+        normals=NORMALS,
     wildcard_constraints:
         variant=one_of(VARIANTS),
     conda:
@@ -209,31 +213,27 @@ rule evaluate_normals:
     resources:
         mem_mb=3000,
         runtime=20,
-    params:
-        code=code_hash("evaluate_normals"),
-        sets=NORMAL_SETS,
-        normals=NORMALS,
     script:
         "../scripts/evaluate_normals.py"
 
 
 rule normals_report:
-    """The normals tables with paired differences to base (results/evaluation/normals.*) and the base-vs-full figure (results/report/normals.png)."""
+    """The normals tables with paired differences to base (evaluation/normals.*) and the base-vs-full figure (report/normals.png)."""
     input:
-        metrics=expand("results/evaluation/normals/{variant}.csv", variant=VARIANTS),
-        per_image=expand("results/evaluation/normals/{variant}_per_image.csv", variant=VARIANTS),
-        checkpoints=[f"results/normals/{v}/model.pt" for v in ("base", "full") if v in VARIANTS],
+        metrics=[layout.evaluation(f"normals/{v}.csv") for v in VARIANTS],
+        per_image=[layout.evaluation(f"normals/{v}_per_image.csv") for v in VARIANTS],
+        checkpoints=[layout.normals_model(v) for v in ("base", "full") if v in VARIANTS],
         sets=normal_set_inputs,
     output:
         html=report(
-            "results/evaluation/normals.html",
+            layout.evaluation("normals.html"),
             caption="../report/normals_tables.rst",
             category="Normals",
             labels={"table": "angular errors, with paired differences to base"},
         ),
-        markdown="results/evaluation/normals.md",
+        markdown=layout.evaluation("normals.md"),
         figure=report(
-            "results/report/normals.png",
+            layout.report("normals.png"),
             caption="../report/normals.rst",
             category="Normals",
             labels={"figure": "base vs full"},
@@ -242,16 +242,16 @@ rule normals_report:
         "logs/normals_report/normals.log",
     benchmark:
         "benchmarks/normals_report/normals.tsv"
+    params:
+        code=code_hash("normals_report"),
+        sets=NORMAL_SETS,
+        figure_set=NORMALS_FIGURE_SET,
+        normals=NORMALS,
     conda:
         "../../environment.yml"
     threads: 1
     resources:
         mem_mb=3000,
         runtime=10,
-    params:
-        code=code_hash("normals_report"),
-        sets=NORMAL_SETS,
-        figure_set=NORMALS_FIGURE_SET,
-        normals=NORMALS,
     script:
         "../scripts/normals_report.py"

@@ -43,7 +43,8 @@ if EVAL["baselines"]["dlib"]:
 
 
 def train_shards(wildcards):
-    return [f"results/renders/{wildcards.variant}/{item}" for item in TRAIN_ITEMS]
+    """The variant's training shards."""
+    return [layout.render_shard(wildcards.variant, item) for item in TRAIN_ITEMS]
 
 
 def test_set_inputs(wildcards):
@@ -57,8 +58,9 @@ def test_set_inputs(wildcards):
 
 
 def model_checkpoint(wildcards):
+    """A trained model's checkpoint (none for a baseline)."""
     if wildcards.model in VARIANTS:
-        return f"results/landmarks/{wildcards.model}/model.pt"
+        return layout.landmark_model(wildcards.model)
     return []
 
 
@@ -69,12 +71,12 @@ def report_previews():
     return {
         "atlas": (atlas_outputs(), ATLAS_EXPRESSIONS),
         "wrinkles": (
-            [f"results/wrinkles/{i}/preview.png" for i in EXPRESSION_IDENTITIES],
+            [layout.wrinkle_file(i, "preview.png") for i in EXPRESSION_IDENTITIES],
             EXPRESSION_IDENTITIES,
         ),
-        "graft": ([f"results/wrinkles/{i}/preview.png" for i in grafted], grafted),
+        "graft": ([layout.wrinkle_file(i, "preview.png") for i in grafted], grafted),
         "renders": (
-            [f"results/renders/{v}/{TEST_ITEMS[0]}" for v in sheets] if TEST_ITEMS else [],
+            [layout.render_shard(v, TEST_ITEMS[0]) for v in sheets] if TEST_ITEMS else [],
             [f"{v} ({TEST_ITEMS[0]})" for v in sheets] if TEST_ITEMS else [],
         ),
     }
@@ -84,13 +86,14 @@ REPORT_PREVIEWS = report_previews()
 
 
 def evaluation_outputs():
+    """The evaluation's tables and the report's figures, when the evaluation runs."""
     if not EVAL_ENABLED:
         return []
     return [
         *normals_outputs(),
-        "results/evaluation/summary.md",
-        *expand("results/evaluation/{set}.csv", set=TEST_SETS),
-        *expand("results/report/{figure}.png", figure=REPORT_PREVIEWS),
+        layout.evaluation("summary.md"),
+        *[layout.evaluation(f"{s}.csv") for s in TEST_SETS],
+        *[layout.report(f"{figure}.png") for figure in REPORT_PREVIEWS],
     ]
 
 
@@ -109,6 +112,7 @@ NORMALS_FIGURE_SET = (
 
 
 def normal_set_inputs(wildcards):
+    """Every folder of the sets with true normals."""
     return sorted({f for folders in NORMAL_SETS.values() for f in folders})
 
 
@@ -119,4 +123,4 @@ def normals_outputs():
     if not {"base", "full"} <= set(VARIANTS):
         print("normals experiment skipped: it needs the base and full variants", file=sys.stderr)
         return []
-    return ["results/evaluation/normals.html", "results/report/normals.png"]
+    return [layout.evaluation("normals.html"), layout.report("normals.png")]

@@ -1,21 +1,33 @@
+def model_inputs():
+    """Upstream model files that the face model is built from (none for the demo)."""
+    model = config["model"]
+    if model["source"] == "ict":
+        root = os.path.join(model["path"], "FaceXModel")
+        return [
+            os.path.join(root, "generic_neutral_mesh.obj"),
+            os.path.join(root, "vertex_indices.json"),
+        ]
+    return []
+
+
 rule build_face_model:
-    """The face model (demo or ICT-FaceKit) as one archive (results/model/face_model.npz)."""
+    """The face model (demo or ICT-FaceKit) as one archive (model/face_model.npz)."""
     input:
         model_inputs(),
     output:
-        "results/model/face_model.npz",
+        layout.MODEL,
     log:
         "logs/build_face_model/model.log",
     benchmark:
         "benchmarks/build_face_model/model.tsv"
+    params:
+        code=code_hash("build_face_model"),
+        model=config["model"],
     conda:
         "../../environment.yml"
     threads: 1
     resources:
         mem_mb=mem_request(500),
         runtime=runtime_request(10),
-    params:
-        code=code_hash("build_face_model"),
-        model=config["model"],
     script:
         "../scripts/build_face_model.py"

@@ -1,14 +1,49 @@
+def registration_reports(identities):
+    """``{identity: [its neutral's report, its expression scans' reports...]}``: the quality
+    gate's verdicts that decide who enters the graft candidates and the render pool."""
+    return {
+        i: [layout.registration(i, s, "json") for s in ("neutral", *IDENTITY[i]["expressions"])]
+        for i in identities
+    }
+
+
+def report_files(identities):
+    """The reports of :func:`registration_reports`, as one list (the rule's input)."""
+    return [p for paths in registration_reports(identities).values() for p in paths]
+
+
+def render_pool_files():
+    """Every textured identity's clean neutral and wrinkle maps (the render pool)."""
+    files = []
+    for identity in IDENTITIES:
+        files += clean_neutral_files(identity, "albedo")
+        files += clean_neutral_files(identity, "displacement")
+        files += wrinkle_maps(identity)
+    return sorted(set(files))
+
+
+def candidate_neutrals(wildcards):
+    """Clean neutral albedos of the graft candidates (the identities with wrinkle maps)."""
+    return [p for i in EXPRESSION_IDENTITIES for p in clean_neutral_files(i, "albedo")]
+
+
 rule list_render_pool:
-    """Lists the render texture pool, every textured identity's clean neutral and wrinkle maps (results/renders/texture_pool.json)."""
+    """Lists the render texture pool, every textured identity's clean neutral and wrinkle maps (renders/texture_pool.json)."""
     input:
         textures=lambda wildcards: render_pool_files(),
         reports=lambda wildcards: report_files(IDENTITIES),
     output:
-        "results/renders/texture_pool.json",
+        layout.TEXTURE_POOL,
     log:
         "logs/list_render_pool/pool.log",
     benchmark:
         "benchmarks/list_render_pool/pool.tsv"
+    params:
+        code=code_hash("list_render_pool"),
+        identities=IDENTITIES,
+        clean_root=layout.CLEAN,
+        tiles=TILES,
+        reports=registration_reports(IDENTITIES),
     localrule: True
     conda:
         "../../environment.yml"
@@ -16,27 +51,27 @@ rule list_render_pool:
     resources:
         mem_mb=500,
         runtime=5,
-    params:
-        code=code_hash("list_render_pool"),
-        identities=IDENTITIES,
-        clean_root=CLEAN_ROOT,
-        tiles=TILES,
-        reports=registration_reports(IDENTITIES),
     script:
         "../scripts/list_render_pool.py"
 
 
 rule list_graft_candidates:
-    """Lists the graft candidates, the clean neutral albedos of the identities with wrinkle maps whose registration passed the quality gate (results/graft/_candidates.json)."""
+    """Lists the graft candidates, the clean neutral albedos of the identities with wrinkle maps whose registration passed the quality gate (graft/_candidates.json)."""
     input:
-        albedo=lambda wildcards: candidate_neutrals(wildcards),
+        albedo=candidate_neutrals,
         reports=lambda wildcards: report_files(EXPRESSION_IDENTITIES),
     output:
-        GRAFT_CANDIDATES,
+        layout.GRAFT_CANDIDATES,
     log:
         "logs/list_graft_candidates/candidates.log",
     benchmark:
         "benchmarks/list_graft_candidates/candidates.tsv"
+    params:
+        code=code_hash("list_graft_candidates"),
+        candidates=EXPRESSION_IDENTITIES,
+        clean_root=layout.CLEAN,
+        tiles=TILES,
+        reports=registration_reports(EXPRESSION_IDENTITIES),
     localrule: True
     conda:
         "../../environment.yml"
@@ -44,11 +79,5 @@ rule list_graft_candidates:
     resources:
         mem_mb=500,
         runtime=5,
-    params:
-        code=code_hash("list_graft_candidates"),
-        candidates=EXPRESSION_IDENTITIES,
-        clean_root=CLEAN_ROOT,
-        tiles=TILES,
-        reports=registration_reports(EXPRESSION_IDENTITIES),
     script:
         "../scripts/list_graft_candidates.py"

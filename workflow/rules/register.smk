@@ -1,21 +1,59 @@
+def scan_files(identity, scan):
+    """Input files of one scan: the simulated identity folder, or the real scan's files."""
+    if IDENTITY[identity]["simulated"]:
+        return [layout.scan_folder(identity)]
+    folder = os.path.join(IDENTITY[identity]["root"], identity, scan)
+    names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    wanted = ("scan.", "albedo.", "displacement.", "landmarks.", "edit_mask.")
+    return [os.path.join(folder, n) for n in names if n.startswith(wanted)]
+
+
+def scan_input(wildcards):
+    """Input function: the files of the job's scan (:func:`scan_files`)."""
+    return scan_files(wildcards.identity, wildcards.expression)
+
+
+def neutral_registration(wildcards):
+    """The identity's registered neutral, for expression scans (the identity is held)."""
+    if wildcards.expression == "neutral":
+        return []
+    return layout.registration(wildcards.identity, "neutral")
+
+
+def registration_outputs(ext="npz"):
+    """Every scan's registered mesh (``ext`` ``json``: its report)."""
+    return [
+        layout.registration(row["identity"], scan, ext)
+        for row in IDENTITY_TABLE
+        for scan in ["neutral", *row["expressions"]]
+    ]
+
+
 rule register_scan:
-    """Registers one scan to the face model and bakes its textures into model UV (results/registered/, results/textures/)."""
+    """Registers one scan to the face model and bakes its textures into model UV (registered/, textures/)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
         scan=scan_input,
         neutral=neutral_registration,
     output:
-        npz="results/registered/{identity}/{expression}.npz",
-        report="results/registered/{identity}/{expression}.json",
-        preview="results/registered/{identity}/{expression}.png",
-        albedo=per_tile("results/textures/{identity}/{expression}/albedo.{tile}.exr"),
-        displacement=per_tile("results/textures/{identity}/{expression}/displacement.{tile}.exr"),
-        coverage=per_tile("results/textures/{identity}/{expression}/coverage.{tile}.png"),
-        edit=per_tile("results/textures/{identity}/{expression}/edit.{tile}.png"),
+        npz=layout.registration(layout.IDENTITY, layout.SCAN),
+        report=layout.registration(layout.IDENTITY, layout.SCAN, "json"),
+        preview=layout.registration(layout.IDENTITY, layout.SCAN, "png"),
+        albedo=baked("albedo"),
+        displacement=baked("displacement"),
+        coverage=baked("coverage"),
+        edit=baked("edit"),
     log:
         "logs/register_scan/{identity}/{expression}.log",
     benchmark:
         "benchmarks/register_scan/{identity}/{expression}.tsv"
+    params:
+        code=code_hash("register_scan"),
+        scan_dir=scan_dir,
+        texture_size=TEXTURE_SIZE,
+        params=config["registration"]["params"],
+        gate=config["registration"]["gate"],
+        on_fail=config["registration"]["on_fail"],
     group:
         "register"
     conda:
@@ -24,25 +62,18 @@ rule register_scan:
     resources:
         mem_mb=register_mem,
         runtime=runtime_request(15, 2),
-    params:
-        code=code_hash("register_scan"),
-        scan_dir=scan_dir,
-        texture_size=TEXTURE_SIZE,
-        params=config["registration"]["params"],
-        gate=config["registration"]["gate"],
-        on_fail=config["registration"]["on_fail"],
     script:
         "../scripts/register_scan.py"
 
 
 rule registration_qa:
-    """One row per registered scan: landmark residuals, coverage, residuals, far vertices and the quality gate's verdict (results/evaluation/registration.csv, the report's Registration page)."""
+    """One row per registered scan: landmark residuals, coverage, residuals, far vertices and the quality gate's verdict (evaluation/registration.csv, the report's Registration page)."""
     input:
-        reports=[p.replace(".npz", ".json") for p in registration_outputs()],
+        reports=registration_outputs("json"),
     output:
-        csv="results/evaluation/registration.csv",
+        csv=layout.evaluation("registration.csv"),
         html=report(
-            "results/report/registration.html",
+            layout.report("registration.html"),
             caption="../report/registration.rst",
             category="Registration",
             labels={"table": "registration QA"},
@@ -51,13 +82,13 @@ rule registration_qa:
         "logs/registration_qa/registration_qa.log",
     benchmark:
         "benchmarks/registration_qa/registration_qa.tsv"
+    params:
+        code=code_hash("registration_qa"),
     conda:
         "../../environment.yml"
     threads: 1
     resources:
         mem_mb=mem_request(300),
         runtime=runtime_request(5),
-    params:
-        code=code_hash("registration_qa"),
     script:
         "../scripts/registration_qa.py"

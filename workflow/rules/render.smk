@@ -1,15 +1,41 @@
+def render_textures(wildcards):
+    """A render shard's texture input: the pool listing, which depends on every pool texture.
+
+    One file per shard instead of the whole pool keeps the DAG small (paper scale: 1,000
+    shards x 1,040 textures were a million file nodes); reruns are the same, since a changed
+    texture or identity list rewrites the listing.
+    """
+    return layout.TEXTURE_POOL
+
+
+def render_outputs():
+    """Every variant's render shards and the showcase, when renders are made."""
+    if not (config["render_shards"]["enabled"] and EXPRESSION_IDENTITIES):
+        return []
+    showcase = [layout.report("showcase.png")] if SHOWCASE_IDENTITY else []
+    items = gather.render("{scatteritem}")
+    return [layout.render_shard(v, item) for v in VARIANTS for item in items] + showcase
+
+
 rule render_shard:
-    """Renders one shard of sampled faces in every variant, with landmarks, segmentation, depth and normals (results/renders/{variant}/{shard}/)."""
+    """Renders one shard of sampled faces in every variant, with landmarks, segmentation, depth and normals (renders/{variant}/{shard}/)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
         textures=render_textures,
     output:
         # one folder per variant: a shard is a dataset unit (images, truth, metadata, manifest)
-        [directory(f"results/renders/{variant}/{{scatteritem}}") for variant in VARIANTS],
+        [directory(layout.render_shard(variant, layout.SHARD)) for variant in VARIANTS],
     log:
         "logs/render_shard/{scatteritem}.log",
     benchmark:
         "benchmarks/render_shard/{scatteritem}.tsv"
+    params:
+        code=code_hash("render_shard"),
+        variants=VARIANTS,
+        images_per_shard=config["render_shards"]["images_per_shard"],
+        seed=config["seed"],
+        render=config["render"],
+        tension=config["tension"],
     # a render shard is long and writes many files: on a failure (a lost node, a job killed for
     # memory or time, a storage hiccup) it is retried twice, asking for more memory and time
     retries: 2
@@ -20,25 +46,18 @@ rule render_shard:
         mem_mb=render_mem(config["render"]["resolution"]),
         runtime=runtime_request(RENDER_MINUTES),
         tmpdir=job_tmpdir("render_shard"),
-    params:
-        code=code_hash("render_shard"),
-        variants=VARIANTS,
-        images_per_shard=config["render_shards"]["images_per_shard"],
-        seed=config["seed"],
-        render=config["render"],
-        tension=config["tension"],
     script:
         "../scripts/render_shard.py"
 
 
 rule render_showcase:
-    """Base vs full renders of one identity in posed expressions (results/report/showcase.png)."""
+    """Base vs full renders of one identity in posed expressions (report/showcase.png)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
         textures=render_textures,
     output:
         report(
-            "results/report/showcase.png",
+            layout.report("showcase.png"),
             caption="../report/showcase.rst",
             category=GLANCE,
         ),
@@ -46,13 +65,6 @@ rule render_showcase:
         "logs/render_showcase/showcase.log",
     benchmark:
         "benchmarks/render_showcase/showcase.tsv"
-    conda:
-        "../../environment.yml"
-    threads: 2
-    resources:
-        mem_mb=render_mem(config["showcase"]["size"]),
-        runtime=runtime_request(15),
-        tmpdir=job_tmpdir("render_showcase"),
     params:
         code=code_hash("render_showcase"),
         identity=SHOWCASE_IDENTITY,
@@ -61,5 +73,12 @@ rule render_showcase:
         samples=config["showcase"]["samples"],
         render=config["render"],
         tension=config["tension"],
+    conda:
+        "../../environment.yml"
+    threads: 2
+    resources:
+        mem_mb=render_mem(config["showcase"]["size"]),
+        runtime=runtime_request(15),
+        tmpdir=job_tmpdir("render_showcase"),
     script:
         "../scripts/render_showcase.py"

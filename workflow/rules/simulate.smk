@@ -1,23 +1,30 @@
+def identity_index(wildcards):
+    """Index of the identity in the identity table (seeds its random draws)."""
+    return IDENTITY[wildcards.identity]["index"]
+
+
+def identity_posed(wildcards):
+    """{posed expression: {shape: weight}} of a simulated identity ({} if neutral-only)."""
+    return {name: POSED[name] for name in IDENTITY[wildcards.identity]["expressions"]}
+
+
+def scan_outputs():
+    """The scan folders of the simulated identities."""
+    return [layout.scan_folder(i) for i in SIMULATED_IDENTITIES]
+
+
 rule simulate_scans:
-    """Simulates one identity's raw scans and their truth, in the real-scan input layout (results/scans/{identity}/)."""
+    """Simulates one identity's raw scans and their truth, in the real-scan input layout (scans/{identity}/)."""
     input:
-        model="results/model/face_model.npz",
+        model=layout.MODEL,
     output:
         # one folder: the simulator writes an identity atomically (built beside its place, then
         # renamed), and it is the unit users name to rerun an identity
-        directory("results/scans/{identity}"),
+        directory(layout.scan_folder(layout.IDENTITY)),
     log:
         "logs/simulate_scans/{identity}.log",
     benchmark:
         "benchmarks/simulate_scans/{identity}.tsv"
-    wildcard_constraints:
-        identity=one_of(SIMULATED_IDENTITIES),
-    conda:
-        "../../environment.yml"
-    threads: 1
-    resources:
-        mem_mb=mem_request(500, 300),
-        runtime=runtime_request(10, 1),
     params:
         code=code_hash("simulate_scans"),
         seed=config["seed"],
@@ -28,5 +35,13 @@ rule simulate_scans:
         mesh_format=config["scans"]["mesh_format"],
         landmarks=config["scans"]["landmarks"],
         subdivisions=config["scans"]["subdivisions"],
+    wildcard_constraints:
+        identity=one_of(SIMULATED_IDENTITIES),
+    conda:
+        "../../environment.yml"
+    threads: 1
+    resources:
+        mem_mb=mem_request(500, 300),
+        runtime=runtime_request(10, 1),
     script:
         "../scripts/simulate_scans.py"

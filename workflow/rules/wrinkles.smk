@@ -1,18 +1,89 @@
+import json
+
+
+def identity_expressions(wildcards):
+    """The identity's posed expression scans."""
+    return list(IDENTITY[wildcards.identity]["expressions"])
+
+
+def expression_registrations(wildcards):
+    """The registered meshes of the identity's posed expression scans."""
+    return [layout.registration(wildcards.identity, e) for e in identity_expressions(wildcards)]
+
+
+def cleaned_paths(wildcards):
+    """``{kind: {expression: {tile: path}}}`` of the identity's cleaned expression textures."""
+    return {
+        kind: {
+            e: {t: layout.texture(wildcards.identity, e, kind, t, clean=True) for t in TILES}
+            for e in identity_expressions(wildcards)
+        }
+        for kind in layout.TEXTURE_KINDS
+    }
+
+
+def cleaned_textures(wildcards):
+    """Input function: the files of :func:`cleaned_paths`, by expression, kind and tile."""
+    paths = cleaned_paths(wildcards)
+    return [
+        paths[kind][e][t]
+        for e in identity_expressions(wildcards)
+        for kind in layout.TEXTURE_KINDS
+        for t in TILES
+    ]
+
+
+def graft_source(wildcards):
+    """The source identity chosen by the select_graft_source checkpoint."""
+    with open(checkpoints.select_graft_source.get(identity=wildcards.identity).output[0]) as fh:
+        return json.load(fh)["source"]
+
+
+def graft_inputs(wildcards):
+    """The chosen source's wrinkle maps, manifest and clean neutral (named inputs)."""
+    source = graft_source(wildcards)
+    return {
+        "source_maps": wrinkle_maps(source),
+        "source_manifest": layout.wrinkle_file(source, "manifest.json"),
+        "source_albedo": clean_neutral_files(source, "albedo"),
+        "source_displacement": clean_neutral_files(source, "displacement"),
+    }
+
+
+def wrinkle_outputs():
+    """Every identity's wrinkle manifest."""
+    return [layout.wrinkle_file(i, "manifest.json") for i in IDENTITIES]
+
+
+#: The outputs of an identity's wrinkle maps, made (aggregate_wrinkles) or grafted.
+WRINKLE_OUTPUTS = {
+    "maps": wrinkle_maps(layout.IDENTITY),
+    "manifest": layout.wrinkle_file(layout.IDENTITY, "manifest.json"),
+    "preview": layout.wrinkle_file(layout.IDENTITY, "preview.png"),
+}
+
+
 rule tension_maps:
-    """Per-expression tension maps of an identity's registered expression scans, in model UV (results/tension_maps/{identity}/)."""
+    """Per-expression tension maps of an identity's registered expression scans, in model UV (tension_maps/{identity}/)."""
     input:
-        model="results/model/face_model.npz",
-        neutral="results/registered/{identity}/neutral.npz",
+        model=layout.MODEL,
+        neutral=layout.registration(layout.IDENTITY, "neutral"),
         expressions=expression_registrations,
-        reference=clean_neutral("albedo"),
+        reference=CLEAN_NEUTRAL["albedo"].input,
     output:
         # one folder: its files are one per expression scan, and a real library's identities
         # have different expression sets, unknown to a static output pattern
-        directory("results/tension_maps/{identity}"),
+        directory(layout.tension_maps(layout.IDENTITY)),
     log:
         "logs/tension_maps/{identity}.log",
     benchmark:
         "benchmarks/tension_maps/{identity}.tsv"
+    params:
+        code=code_hash("tension_maps"),
+        expressions=identity_expressions,
+        clean_albedo=CLEAN_NEUTRAL["albedo"].params,
+        tension=config["tension"],
+        pad=config["wrinkles"]["pad"],
     wildcard_constraints:
         identity=one_of(EXPRESSION_IDENTITIES),
     group:
@@ -23,31 +94,31 @@ rule tension_maps:
     resources:
         mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("tension_maps"),
-        expressions=identity_expressions,
-        clean_albedo=clean_albedo_paths,
-        tension=config["tension"],
-        pad=config["wrinkles"]["pad"],
     script:
         "../scripts/tension_maps.py"
 
 
 rule aggregate_wrinkles:
-    """The identity's four wrinkle maps: cleaned expression textures blended by softmax tension weights (results/wrinkles/{identity}/)."""
+    """The identity's four wrinkle maps: cleaned expression textures blended by softmax tension weights (wrinkles/{identity}/)."""
     input:
-        tension_maps="results/tension_maps/{identity}",
+        tension_maps=layout.tension_maps(layout.IDENTITY),
         cleaned=cleaned_textures,
-        clean_albedo=clean_neutral("albedo"),
-        clean_displacement=clean_neutral("displacement"),
+        clean_albedo=CLEAN_NEUTRAL["albedo"].input,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].input,
     output:
-        maps=expand("results/wrinkles/{{identity}}/{map}.{tile}.exr", map=MAP_NAMES, tile=TILES),
-        manifest="results/wrinkles/{identity}/manifest.json",
-        preview="results/wrinkles/{identity}/preview.png",
+        **WRINKLE_OUTPUTS,
     log:
         "logs/aggregate_wrinkles/{identity}.log",
     benchmark:
         "benchmarks/aggregate_wrinkles/{identity}.tsv"
+    params:
+        code=code_hash("aggregate_wrinkles"),
+        expressions=identity_expressions,
+        cleaned=cleaned_paths,
+        clean_albedo=CLEAN_NEUTRAL["albedo"].params,
+        clean_displacement=CLEAN_NEUTRAL["displacement"].params,
+        tension=config["tension"],
+        wrinkles=config["wrinkles"],
     wildcard_constraints:
         identity=one_of(EXPRESSION_IDENTITIES),
     group:
@@ -58,30 +129,28 @@ rule aggregate_wrinkles:
     resources:
         mem_mb=mem_request(500, 150),
         runtime=runtime_request(5, 1),
-    params:
-        code=code_hash("aggregate_wrinkles"),
-        expressions=identity_expressions,
-        cleaned=cleaned_paths,
-        clean_albedo=clean_albedo_paths,
-        clean_displacement=clean_displacement_paths,
-        tension=config["tension"],
-        wrinkles=config["wrinkles"],
     script:
         "../scripts/aggregate_wrinkles.py"
 
 
 checkpoint select_graft_source:
-    """Chooses the identity with wrinkle maps whose clean neutral albedo is nearest, for an identity without expression scans (results/graft/{identity}.json)."""
+    """Chooses the identity with wrinkle maps whose clean neutral albedo is nearest, for an identity without expression scans (graft/{identity}.json)."""
     input:
-        target=clean_neutral("albedo"),
-        candidates=GRAFT_CANDIDATES,
-        coarse=per_tile("results/masks/coarse.{tile}.png"),
+        target=CLEAN_NEUTRAL["albedo"].input,
+        candidates=layout.GRAFT_CANDIDATES,
+        coarse=per_tile(layout.coarse_mask(layout.TILE)),
     output:
-        "results/graft/{identity}.json",
+        layout.graft_selection(layout.IDENTITY),
     log:
         "logs/select_graft_source/{identity}.log",
     benchmark:
         "benchmarks/select_graft_source/{identity}.tsv"
+    params:
+        code=code_hash("select_graft_source"),
+        target_albedo=CLEAN_NEUTRAL["albedo"].params,
+        tiles=TILES,
+        k=config["graft"]["k"],
+        seed=config["seed"],
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
     conda:
@@ -90,31 +159,26 @@ checkpoint select_graft_source:
     resources:
         mem_mb=mem_request(250, 50),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("select_graft_source"),
-        target_albedo=clean_albedo_paths,
-        tiles=TILES,
-        k=config["graft"]["k"],
-        seed=config["seed"],
     script:
         "../scripts/select_graft_source.py"
 
 
 rule graft_wrinkles:
-    """Grafts the chosen source's wrinkle maps onto an identity without expression scans (results/wrinkles/{identity}/)."""
+    """Grafts the chosen source's wrinkle maps onto an identity without expression scans (wrinkles/{identity}/)."""
     input:
         unpack(graft_inputs),
-        selection="results/graft/{identity}.json",
-        target_albedo=clean_neutral("albedo"),
-        target_displacement=clean_neutral("displacement"),
+        selection=layout.graft_selection(layout.IDENTITY),
+        target_albedo=CLEAN_NEUTRAL["albedo"].input,
+        target_displacement=CLEAN_NEUTRAL["displacement"].input,
     output:
-        maps=expand("results/wrinkles/{{identity}}/{map}.{tile}.exr", map=MAP_NAMES, tile=TILES),
-        manifest="results/wrinkles/{identity}/manifest.json",
-        preview="results/wrinkles/{identity}/preview.png",
+        **WRINKLE_OUTPUTS,
     log:
         "logs/graft_wrinkles/{identity}.log",
     benchmark:
         "benchmarks/graft_wrinkles/{identity}.tsv"
+    params:
+        code=code_hash("graft_wrinkles"),
+        tiles=TILES,
     wildcard_constraints:
         identity=one_of(GRAFTED_IDENTITIES),
     conda:
@@ -123,8 +187,5 @@ rule graft_wrinkles:
     resources:
         mem_mb=mem_request(300, 100),
         runtime=runtime_request(5, 0.5),
-    params:
-        code=code_hash("graft_wrinkles"),
-        tiles=TILES,
     script:
         "../scripts/graft_wrinkles.py"
