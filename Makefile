@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 CORES ?= 2
 SNAKEMAKE := $(VENV)/bin/snakemake --workflow-profile workflow/profiles/default
 
-.PHONY: all setup test bench lint dag clean
+.PHONY: all setup test test-fast bench lint dag clean
 
 all: setup
 	$(SNAKEMAKE) --cores $(CORES) all
@@ -27,6 +27,11 @@ setup: $(STAMP)
 test: setup
 	$(PY) -m pytest -n $(CORES) --dist loadfile
 
+# the edit loop: everything but the tests that run a Snakemake DAG (marked dag automatically)
+# and those marked slow; docs/development.md says when to use which
+test-fast: setup
+	$(PY) -m pytest -n $(CORES) --dist loadfile -m "not dag and not slow"
+
 bench: setup
 	$(PY) tests/bench/bench_tension.py
 
@@ -34,6 +39,7 @@ lint: setup
 	$(VENV)/bin/ruff check stages tests workflow/scripts
 	$(VENV)/bin/ruff format --check stages tests workflow/scripts
 	$(VENV)/bin/snakefmt --check Snakefile workflow/rules
+	$(VENV)/bin/lint-imports --config pyproject.toml
 	$(VENV)/bin/snakemake --lint
 
 dag: setup

@@ -21,7 +21,11 @@ dependencies:
       - snakemake-executor-plugin-slurm==1.4.0
       - snakemake-executor-plugin-slurm-jobstep==0.3.0
       - pytest==9.2.0
+      - pytest-xdist==3.9.0
       - ruff==0.17.7
+      - snakefmt==2.1.0
+      - black==26.12.0
+      - import-linter==2.16
       - torch==2.13.0  # the landmark CNN; the CPU build is enough (no torchvision)
       - menpo==0.11.1
       - dlib-bin==20.0.1.post1

@@ -23,6 +23,7 @@ from stages.imageio import read_image, write_image
 from stages.mesh import Mesh, write_mesh
 from stages.mesh.normals import vertex_normals
 from stages.register import (
+    RegistrationOutputs,
     read_registration,
     register_scan,
     rotation_angle_deg,
@@ -250,10 +251,12 @@ def register_identity(
     out["result"]["neutral"] = run_register(
         model.meta.get("_path") or _save_model(model, root),
         os.path.join(root, "neutral"),
-        npz,
-        os.path.join(root, "textures", "neutral"),
-        os.path.join(root, "neutral.json"),
-        os.path.join(root, "neutral.png"),
+        RegistrationOutputs(
+            npz,
+            os.path.join(root, "textures", "neutral"),
+            os.path.join(root, "neutral.json"),
+            os.path.join(root, "neutral.png"),
+        ),
         texture_size=size,
         **QUIET,
     )
@@ -693,10 +696,9 @@ def test_simulated_identity(demo_model, tmp_path):
     res = run_register(
         _save_model(demo_model, str(tmp_path)),
         ident / "neutral",
-        npz,
-        tmp_path / "tex",
-        tmp_path / "neutral.json",
-        tmp_path / "neutral.png",
+        RegistrationOutputs(
+            npz, tmp_path / "tex", tmp_path / "neutral.json", tmp_path / "neutral.png"
+        ),
         texture_size=256,
         **QUIET,
     )

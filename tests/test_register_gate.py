@@ -22,7 +22,12 @@ from stages.errors import InputError
 from stages.imageio import read_image, write_image
 from stages.landmarks import IBUG_GROUPS, IBUG_MIRROR, point_name
 from stages.mesh import Mesh, read_mesh, write_mesh
-from stages.register import read_registration, register_scan, run_register
+from stages.register import (
+    RegistrationOutputs,
+    read_registration,
+    register_scan,
+    run_register,
+)
 from stages.register.gate import (
     GATE_DEFAULTS,
     Gate,
@@ -60,8 +65,8 @@ def lib(demo_model, tmp_path_factory):
         expressions={"smile": DEFAULT_POSED_EXPRESSIONS["smile"]}, texture_size=S, **QUIET,
     )  # fmt: skip
     outs = _outs(root / "reg")
-    result = run_register(root / "model.npz", root / "lib" / "ann" / "neutral", *outs,
-                          texture_size=S, **QUIET)  # fmt: skip
+    result = run_register(root / "model.npz", root / "lib" / "ann" / "neutral",
+                          RegistrationOutputs(*outs), texture_size=S, **QUIET)  # fmt: skip
     return {"root": root, "model": demo_model, "outs": outs, "neutral": result}
 
 
@@ -234,7 +239,9 @@ def test_probe_refused(lib, tmp_path, name):
     d = _probe(lib, name, tmp_path)
     outs = _outs(tmp_path / "out")
     with pytest.raises(RegistrationRejected) as err:
-        run_register(lib["root"] / "model.npz", d, *outs, texture_size=S, **QUIET)
+        run_register(
+            lib["root"] / "model.npz", d, RegistrationOutputs(*outs), texture_size=S, **QUIET
+        )
     e = err.value
     assert isinstance(e, InputError)
     assert os.path.samefile(e.path, d / "scan.obj"), str(e)
@@ -271,8 +278,8 @@ def test_warn_writes_flagged(lib, tmp_path):
     d = _probe(lib, "landmarks-order-shifted", tmp_path)
     outs = _outs(tmp_path / "out")
     lines = []
-    run_register(lib["root"] / "model.npz", d, *outs, texture_size=S, on_fail="warn",
-                 progress=lines.append)  # fmt: skip
+    run_register(lib["root"] / "model.npz", d, RegistrationOutputs(*outs), texture_size=S,
+                 on_fail="warn", progress=lines.append)  # fmt: skip
     report = _strict_json(outs[2])
     assert report["gate"]["passed"] is False and "landmark_residual" in report["gate"]["failed"]
     assert report["gate"]["on_fail"] == "warn"
@@ -286,8 +293,8 @@ def test_warn_nan_residual_is_null(lib, tmp_path):
     """Moved landmarks: nothing covered, the residual is NaN in memory and null on disk."""
     d = _probe(lib, "landmarks-moved", tmp_path)
     outs = _outs(tmp_path / "out")
-    res = run_register(lib["root"] / "model.npz", d, *outs, texture_size=S, on_fail="warn",
-                       **QUIET)  # fmt: skip
+    res = run_register(lib["root"] / "model.npz", d, RegistrationOutputs(*outs), texture_size=S,
+                       on_fail="warn", **QUIET)  # fmt: skip
     assert math.isnan(res.report["residual_median"])
     report = _strict_json(outs[2])
     assert report["residual_median"] is None and report["residual_p95_percent"] is None

@@ -339,7 +339,7 @@ def test_simulate_rejects_bad_shape(demo_model, tmp_path):
 
 # ---------------------------------------------------------------- atomicity
 def test_failure_midway_leaves_nothing(demo_model, tmp_path, monkeypatch):
-    import stages.simulate.run as run
+    import stages.simulate.capture as run
 
     kw = dict(seed=5, identity_index=1, expressions={}, texture_size=64, **QUIET)
     simulate_identity(demo_model, "id001", tmp_path, **kw)
@@ -370,7 +370,7 @@ def _true_registration_bake(model, root, scan, size):
     """Bake one simulated scan onto the model with its true pose and true vertices."""
     from stages.facemodel.surface import skin_triangles
     from stages.mesh.normals import vertex_normals
-    from stages.register.bake import bake_tile
+    from stages.register.bake import BakeMesh, BakeScan, bake_tile
     from stages.register.geometry import SurfaceQuery
     from stages.register.rigid import Similarity
     from stages.register.scan import load_scan
@@ -382,8 +382,8 @@ def _true_registration_bake(model, root, scan, size):
     vt, ut = skin_triangles(model)
     v = truth["vertices"]
     out = bake_tile(
-        v, vertex_normals(v, vt), vt, model.uvs, ut, 1001, size, surface, s.uvs, s.uv_tris,
-        s.albedo, s.displacement, 0.05,
+        BakeMesh(v, vertex_normals(v, vt), vt, model.uvs, ut),
+        BakeScan(surface, s.uvs, s.uv_tris, s.albedo, s.displacement), 1001, size, 0.05,
     )  # fmt: skip
     return out["displacement"][..., 0].astype(np.float64), out["coverage"]
 

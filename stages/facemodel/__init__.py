@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from stages.errors import InputError
+from stages.facemodel.demo import build_demo_model
+from stages.facemodel.ict import load_ict
 from stages.facemodel.model import (
     EYELID_NAMES,
     REGION_NAMES,
@@ -47,14 +49,10 @@ def build(model_config: dict, progress=print) -> FaceModel:
     source = model_config.get("source", "demo")
     expressions = model_config.get("expressions") or None
     if source == "demo":
-        from stages.facemodel.demo import build_demo_model
-
         model = build_demo_model(resolution=int(model_config.get("resolution", 1)))
         progress(f"demo: {model.n_vertices} vertices, {len(model.expression_names)} expressions")
         return subset_expressions(model, expressions)
     if source == "ict":
-        from stages.facemodel.ict import load_ict
-
         return load_ict(model_config["path"], expressions=expressions, progress=progress)
     raise InputError(f"unknown model.source {source!r} (expected demo or ict)")
 

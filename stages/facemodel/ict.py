@@ -22,6 +22,7 @@ import numpy as np
 from stages.errors import InputError
 from stages.facemodel.model import FaceModel
 from stages.facemodel.regions import eyelid_chains, landmark_regions
+from stages.mesh import edges as mesh_edges
 from stages.mesh import read_obj
 
 FACE_VERTICES = 9409  # vertices 0..9408: the face area
@@ -98,8 +99,6 @@ def load_ict(root, expressions=None, progress=print) -> FaceModel:
     skin[:SKIN_VERTICES] = True
     regions = landmark_regions(neutral.vertices, landmarks, face, skin)
     # eyelids: edge paths through the lid landmarks, on the face surface
-    from stages.mesh import edges as mesh_edges
-
     eyelids = eyelid_chains(neutral.vertices, mesh_edges(neutral.faces), landmarks, allowed=face)
     model = FaceModel(
         name="ict",

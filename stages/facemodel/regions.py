@@ -141,8 +141,8 @@ def eyelid_chains(
     -------
     dict with ``upper_L, lower_L, upper_R, lower_R`` -> (n,) int64
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
+    from scipy.sparse import csr_matrix  # heavy: only when eyelid chains are traced
+    from scipy.sparse.csgraph import dijkstra  # heavy: only when eyelid chains are traced
 
     V = len(vertices)
     if allowed is not None:

@@ -3,7 +3,7 @@
 Public API
 ----------
 - :func:`register_scan` (in memory) and :func:`run_register` (files in, files out).
-- :class:`RegistrationResult`, :data:`DEFAULT_PARAMS`, :func:`read_registration`.
+- :class:`RegistrationResult`, :class:`RegistrationOutputs`, :data:`DEFAULT_PARAMS`, :func:`read_registration`.
 - The quality gate (:mod:`stages.register.gate`): :class:`RegistrationRejected`.
 - Building blocks: :func:`load_scan`, :func:`umeyama`, :func:`coarse_alignment`,
   :class:`Similarity`, :class:`SurfaceQuery`.
@@ -15,6 +15,7 @@ from stages.lazy import lazy_exports
 
 _EXPORTS = {
     "DEFAULT_PARAMS": ".params",
+    "RegistrationOutputs": ".run",
     "RegistrationRejected": ".gate",
     "RegistrationResult": ".run",
     "Scan": ".scan",

@@ -8,13 +8,15 @@ textures there. The displacement is re-expressed relative to the registered surf
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from stages.uvraster import barycentric_lookup, pad_islands
 
 from .geometry import SurfaceQuery
 
-__all__ = ["bake_tile", "sample_bilinear"]
+__all__ = ["BakeMesh", "BakeScan", "bake_tile", "sample_bilinear"]
 
 
 def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -46,22 +48,87 @@ def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return (top * (1 - fy) + bottom * fy).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class BakeMesh:
+    """The registered mesh and the model's UV layout that a bake writes into.
+
+    Attributes
+    ----------
+    vertices, vnormals : (V, 3)
+        Registered mesh and its unit vertex normals, in the same frame as the scan's
+        :class:`~stages.register.geometry.SurfaceQuery`.
+    vertex_tris, uv_tris : (M, 3)
+        Model skin triangles (vertex and UV indices).
+    uvs : (T, 2)
+        The model's UVs.
+    """
+
+    vertices: np.ndarray
+    vnormals: np.ndarray
+    vertex_tris: np.ndarray
+    uvs: np.ndarray
+    uv_tris: np.ndarray
+
+
+@dataclass(frozen=True)
+class BakeScan:
+    """The scan that a bake reads from.
+
+    Attributes
+    ----------
+    surface : SurfaceQuery
+        The scan mesh (same frame as :attr:`BakeMesh.vertices`).
+    uvs : (T', 2), uv_tris : (K, 3)
+        The scan's atlas, row-aligned with ``surface.tris``.
+    albedo : (H, W, 3)
+    displacement : (H', W')
+    edit : (H'', W'') float or None
+        The scan's edit layer (artist's repair marks), baked at the same correspondences.
+    """
+
+    surface: SurfaceQuery
+    uvs: np.ndarray
+    uv_tris: np.ndarray
+    albedo: np.ndarray
+    displacement: np.ndarray
+    edit: np.ndarray | None = None
+
+
+def _bake_texels(mesh: BakeMesh, scan: BakeScan, tri, bary, max_distance: float) -> dict:
+    """Bake the texels of model triangles ``tri`` (m,) at barycentric ``bary`` (m, 3).
+
+    Returns the rows of those texels: ``albedo``, ``displacement``, ``edit`` (None without an
+    edit layer), ``coverage`` and ``distance``.
+    """
+    t = mesh.vertex_tris[tri]
+    p = np.einsum("mk,mkj->mj", bary, mesh.vertices[t])
+    n = np.einsum("mk,mkj->mj", bary, mesh.vnormals[t])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    q = scan.surface.query(p)
+    signed = np.einsum("mj,mj->m", q["point"] - p, n)
+    ok = (
+        ~q["on_boundary"]
+        & (q["distance"] <= max_distance)
+        & (np.einsum("mj,mj->m", q["normal"], n) > 0.8)
+    )
+    uv = np.einsum("mk,mkj->mj", q["bary"], scan.uvs[scan.uv_tris[q["tri"]]])
+    edit = None if scan.edit is None else sample_bilinear(scan.edit, uv)
+    return {
+        "albedo": sample_bilinear(scan.albedo, uv),
+        "displacement": sample_bilinear(scan.displacement, uv) + signed.astype(np.float32),
+        "edit": edit,
+        "coverage": ok,
+        "distance": signed,
+    }
+
+
 def bake_tile(
-    vertices: np.ndarray,
-    vnormals: np.ndarray,
-    vertex_tris: np.ndarray,
-    model_uvs: np.ndarray,
-    uv_tris: np.ndarray,
+    mesh: BakeMesh,
+    scan: BakeScan,
     tile: int,
     size: int,
-    surface: SurfaceQuery,
-    scan_uvs: np.ndarray,
-    scan_uv_tris: np.ndarray,
-    albedo: np.ndarray,
-    displacement: np.ndarray,
     max_distance: float,
     *,
-    edit: np.ndarray | None = None,
     pad: int = 8,
     chunk: int = 262144,
 ) -> dict:
@@ -69,18 +136,14 @@ def bake_tile(
 
     Parameters
     ----------
-    vertices, vnormals : (V, 3) registered mesh and its unit vertex normals, in the scan's frame
-        scaled to model units is NOT required: pass both in the same frame as ``surface``.
-    vertex_tris, uv_tris : (M, 3) model skin triangles (vertex and UV indices)
-    model_uvs : (T, 2)
+    mesh : BakeMesh
+        The registered mesh and the model's UVs.
+    scan : BakeScan
+        The scan surface, atlas, textures and edit layer.
     tile, size : UDIM tile and texels per side
-    surface : SurfaceQuery of the scan (same frame as ``vertices``)
-    scan_uvs : (T', 2), scan_uv_tris : (K, 3) scan atlas, row-aligned with ``surface.tris``
-    albedo : (H, W, 3), displacement : (H', W')
     max_distance : float
-        Texels whose closest scan point is farther (same units as ``vertices``) are uncovered.
-    edit : (H'', W'') float, optional
-        The scan's edit layer (artist's repair marks), baked at the same correspondences.
+        Texels whose closest scan point is farther (same units as ``mesh.vertices``) are
+        uncovered.
     pad : int
         Island padding iterations (across UV seams).
     chunk : int
@@ -93,7 +156,7 @@ def bake_tile(
     signed distance along the normal (NaN outside), ``edit`` (S, S) float32 in [0, 1] (zeros
     without an edit layer).
     """
-    tri_index, bary = barycentric_lookup(model_uvs, uv_tris, size, tile)
+    tri_index, bary = barycentric_lookup(mesh.uvs, mesh.uv_tris, size, tile)
     flat_tri = tri_index.reshape(-1)
     flat_bary = bary.reshape(-1, 3).astype(np.float64)
     inside_idx = np.flatnonzero(flat_tri >= 0)
@@ -105,25 +168,13 @@ def bake_tile(
     marks = np.zeros(S2, dtype=np.float32)
     for s in range(0, len(inside_idx), chunk):  # chunks of texels bound memory
         ids = inside_idx[s : s + chunk]
-        t = vertex_tris[flat_tri[ids]]
-        b = flat_bary[ids]
-        p = np.einsum("mk,mkj->mj", b, vertices[t])
-        n = np.einsum("mk,mkj->mj", b, vnormals[t])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-        q = surface.query(p)
-        signed = np.einsum("mj,mj->m", q["point"] - p, n)
-        ok = (
-            ~q["on_boundary"]
-            & (q["distance"] <= max_distance)
-            & (np.einsum("mj,mj->m", q["normal"], n) > 0.8)
-        )
-        uv = np.einsum("mk,mkj->mj", q["bary"], scan_uvs[scan_uv_tris[q["tri"]]])
-        alb[ids] = sample_bilinear(albedo, uv)
-        disp[ids] = sample_bilinear(displacement, uv) + signed.astype(np.float32)
-        if edit is not None:
-            marks[ids] = sample_bilinear(edit, uv)
-        cov[ids] = ok
-        dist[ids] = signed
+        rows = _bake_texels(mesh, scan, flat_tri[ids], flat_bary[ids], max_distance)
+        alb[ids] = rows["albedo"]
+        disp[ids] = rows["displacement"]
+        if rows["edit"] is not None:
+            marks[ids] = rows["edit"]
+        cov[ids] = rows["coverage"]
+        dist[ids] = rows["distance"]
     inside = (flat_tri >= 0).reshape(size, size)
     coverage = cov.reshape(size, size)
     alb = alb.reshape(size, size, 3)

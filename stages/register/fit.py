@@ -22,6 +22,8 @@ from .rigid import Similarity
 
 __all__ = [
     "Correspondences",
+    "FitSchedule",
+    "RefineSettings",
     "LinearModel",
     "correspondences",
     "fit_model",
@@ -229,6 +231,51 @@ def solve_bounded(N: np.ndarray, g: np.ndarray, lower=None, upper=None) -> np.nd
     return np.clip(lsq_linear(W, rhs, bounds=(lo, hi), method="bvls").x, lo, hi)
 
 
+def _point_rows(mc, B, q, base, w: float, with_scale: bool):
+    """Point-to-point rows of :func:`solve_step`, three per pair (one per coordinate axis).
+
+    Returns
+    -------
+    rows : list of three (n, K + 7) arrays
+    rhs : list of three (n,) arrays
+    """
+    K = B.shape[0]
+    cols = K + 7
+    zero = np.zeros(len(mc))
+    skew = [  # omega x mc, per axis: coefficients of (omega_x, omega_y, omega_z)
+        np.stack([zero, mc[:, 2], -mc[:, 1]], 1),
+        np.stack([-mc[:, 2], zero, mc[:, 0]], 1),
+        np.stack([mc[:, 1], -mc[:, 0], zero], 1),
+    ]
+    rows, rhs = [], []
+    for a in range(3):  # three coordinate axes
+        A_ = np.zeros((len(mc), cols))
+        A_[:, :K] = B[:, :, a].T
+        A_[:, K] = mc[:, a] if with_scale else 0.0
+        A_[:, K + 1 : K + 4] = skew[a]
+        A_[:, K + 4 + a] = 1.0
+        rows.append(w * A_)
+        rhs.append(w * (q[:, a] - base[:, a]))
+    return rows, rhs
+
+
+def _step_solution(model: LinearModel, N, g, n_pairs: int, with_scale: bool) -> np.ndarray:
+    """The regularised, bounded solution of :func:`solve_step`'s normal equations."""
+    K = model.basis.shape[0]
+    cols = K + 7
+    reg = np.zeros(cols)
+    reg[:K] = np.maximum(model.reg, 1e-9) * n_pairs  # the floor keeps N regular
+    reg[K:] = 1e-9 * n_pairs
+    if not with_scale:
+        reg[K] = 1.0
+    lower = upper = None
+    if model.lower is not None or model.upper is not None:
+        free = np.full(cols - K, np.inf)
+        lower = np.concatenate([np.full(K, -np.inf) if model.lower is None else model.lower, -free])
+        upper = np.concatenate([np.full(K, np.inf) if model.upper is None else model.upper, free])
+    return solve_bounded(N + np.diag(reg), g, lower, upper)
+
+
 def solve_step(
     model: LinearModel,
     current: np.ndarray,
@@ -276,43 +323,20 @@ def solve_step(
     bp = np.einsum("nj,nj->n", n, q - base)
     rows = []
     rhs = []
-
-    def point_rows(mc_, B_, q_, base_, w):
-        zero = np.zeros(len(mc_))
-        skew = [  # omega x mc, per axis: coefficients of (omega_x, omega_y, omega_z)
-            np.stack([zero, mc_[:, 2], -mc_[:, 1]], 1),
-            np.stack([-mc_[:, 2], zero, mc_[:, 0]], 1),
-            np.stack([mc_[:, 1], -mc_[:, 0], zero], 1),
-        ]
-        for a in range(3):  # three coordinate axes
-            A_ = np.zeros((len(mc_), cols))
-            A_[:, :K] = B_[:, :, a].T
-            A_[:, K] = mc_[:, a] if with_scale else 0.0
-            A_[:, K + 1 : K + 4] = skew[a]
-            A_[:, K + 4 + a] = 1.0
-            rows.append(w * A_)
-            rhs.append(w * (q_[:, a] - base_[:, a]))
-
     if point_weight > 0:  # point-to-point rows (3 per pair)
-        point_rows(mc, B, q, base, np.sqrt(point_weight))
+        more = _point_rows(mc, B, q, base, np.sqrt(point_weight), with_scale)
+        rows += more[0]
+        rhs += more[1]
     if landmarks is not None:
         li, lq, lw = landmarks
-        point_rows(current[li] - mu, model.basis[:, li, :], lq, model.base[li], np.sqrt(lw))
+        more = _point_rows(
+            current[li] - mu, model.basis[:, li, :], lq, model.base[li], np.sqrt(lw), with_scale
+        )
+        rows += more[0]
+        rhs += more[1]
     A = np.concatenate([Ap, *rows])
     b = np.concatenate([bp, *rhs])
-    N = A.T @ A
-    g = A.T @ b
-    reg = np.zeros(cols)
-    reg[:K] = np.maximum(model.reg, 1e-9) * len(idx)  # the floor keeps N regular
-    reg[K:] = 1e-9 * len(idx)
-    if not with_scale:
-        reg[K] = 1.0
-    lower = upper = None
-    if model.lower is not None or model.upper is not None:
-        free = np.full(cols - K, np.inf)
-        lower = np.concatenate([np.full(K, -np.inf) if model.lower is None else model.lower, -free])
-        upper = np.concatenate([np.full(K, np.inf) if model.upper is None else model.upper, free])
-    x = solve_bounded(N + np.diag(reg), g, lower, upper)
+    x = _step_solution(model, A.T @ A, A.T @ b, len(idx), with_scale)
     c = x[:K]
     delta = float(x[K]) if with_scale else 0.0
     R = _rotation(x[K + 1 : K + 4])
@@ -322,6 +346,42 @@ def solve_step(
     return c, S
 
 
+@dataclass(frozen=True)
+class FitSchedule:
+    """The settings of one :func:`fit_model` phase.
+
+    Attributes
+    ----------
+    iterations : int
+    max_distance, min_distance : float
+        The rejection distance shrinks geometrically from ``max_distance`` to ``min_distance``
+        over the first half of the iterations (model units).
+    keep : float
+        Share of the pairs kept, nearest first.
+    point_weight : float
+        Weight of the point-to-point rows (:func:`solve_step`).
+    with_scale : bool
+        Solve the similarity's scale as well.
+    tol : float
+        After the first half, stop once the RMS motion of the fitted surface in one step is
+        below it (model units).
+    landmark_weight : float
+        Total weight of the landmark rows, relative to that of the surface pairs.
+    label : str
+        The phase's name in the progress lines.
+    """
+
+    iterations: int
+    max_distance: float
+    min_distance: float
+    keep: float = 0.9
+    point_weight: float = 0.1
+    with_scale: bool = True
+    tol: float = 0.0
+    landmark_weight: float = 0.02
+    label: str = "fit"
+
+
 def fit_model(
     model: LinearModel,
     tris: np.ndarray,
@@ -329,29 +389,22 @@ def fit_model(
     surface: SurfaceQuery,
     pose: Similarity,
     coeffs: np.ndarray,
+    schedule: FitSchedule,
     *,
-    iterations: int,
-    max_distance: float,
-    min_distance: float,
-    keep: float = 0.9,
-    point_weight: float = 0.1,
-    with_scale: bool = True,
-    tol: float = 0.0,
     landmarks: tuple | None = None,
-    landmark_weight: float = 0.02,
     progress=None,
-    label: str = "fit",
 ):
     """Alternate closest-point matching and :func:`solve_step`.
 
     ``landmarks`` = (vertex indices (L,), points (L, 3) in the scan frame) adds point-to-point
-    rows whose total weight is ``landmark_weight`` times that of the surface pairs: they keep
-    large expressions (an open jaw) out of local minima of the closest-point pairing.
+    rows whose total weight is ``schedule.landmark_weight`` times that of the surface pairs:
+    they keep large expressions (an open jaw) out of local minima of the closest-point pairing.
 
-    The rejection distance shrinks geometrically from ``max_distance`` to ``min_distance``
-    over the first half of the iterations (model units); after that the loop stops early once
-    the RMS motion of the fitted surface in one step falls below ``tol`` (model units). The
-    coefficients stay within the bounds of ``model`` (when it has them).
+    The rejection distance shrinks geometrically from ``schedule.max_distance`` to
+    ``schedule.min_distance`` over the first half of the iterations (model units); after that
+    the loop stops early once the RMS motion of the fitted surface in one step falls below
+    ``schedule.tol`` (model units). The coefficients stay within the bounds of ``model`` (when
+    it has them).
 
     Returns
     -------
@@ -359,24 +412,26 @@ def fit_model(
     pose : Similarity (model -> scan)
     info : dict with ``iterations``, ``median`` and ``pairs`` of the last iteration
     """
+    f = schedule
+    iterations = f.iterations
     c = np.asarray(coeffs, dtype=np.float64).copy()
     info = {"iterations": 0}
     ramp = max(1, (iterations + 1) // 2)  # shrink the threshold over the first half
     thresholds = np.concatenate(
-        [np.geomspace(max_distance, min_distance, ramp), np.full(iterations, min_distance)]
+        [np.geomspace(f.max_distance, f.min_distance, ramp), np.full(iterations, f.min_distance)]
     )
     for it in range(iterations):  # fit iterations
         x = model.vertices(c)
         normals = vertex_normals(x, tris)
-        corr = correspondences(x, normals, candidates, surface, pose, thresholds[it], keep=keep)
+        corr = correspondences(x, normals, candidates, surface, pose, thresholds[it], keep=f.keep)
         if len(corr.index) < 16:
             break
         lm = None
-        if landmarks is not None and landmark_weight > 0:
+        if landmarks is not None and f.landmark_weight > 0:
             li, lp = landmarks
-            lm = (li, pose.inverse_apply(lp), landmark_weight * len(corr.index) / len(li))
+            lm = (li, pose.inverse_apply(lp), f.landmark_weight * len(corr.index) / len(li))
         c, S = solve_step(
-            model, x, corr, point_weight=point_weight, with_scale=with_scale, landmarks=lm
+            model, x, corr, point_weight=f.point_weight, with_scale=f.with_scale, landmarks=lm
         )
         pose = pose.compose(S)
         # how far the fitted surface moved (model frame): coefficient and pose change together
@@ -390,12 +445,33 @@ def fit_model(
         }
         if progress is not None:
             progress(
-                f"  {label} {it + 1}/{iterations}: {len(corr.index)} pairs, median distance "
+                f"  {f.label} {it + 1}/{iterations}: {len(corr.index)} pairs, median distance "
                 f"{info['median']:.4f}, step {step:.2e}, scale {pose.scale:.5g}"
             )
-        if it >= ramp and step < tol:
+        if it >= ramp and step < f.tol:
             break
     return c, pose, info
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """The settings of :func:`refine`.
+
+    Attributes
+    ----------
+    max_distance : float
+        Rejection distance of the pairs, model units.
+    iterations : int
+    smoothness : float
+        ``alpha``, the weight of the Laplacian term.
+    damping : float
+        ``beta``, the weight of the offsets' norm.
+    """
+
+    max_distance: float
+    iterations: int = 3
+    smoothness: float = 10.0
+    damping: float = 1e-4
 
 
 def refine(
@@ -405,11 +481,8 @@ def refine(
     active: np.ndarray,
     surface: SurfaceQuery,
     pose: Similarity,
+    settings: RefineSettings,
     *,
-    iterations: int = 3,
-    max_distance: float,
-    smoothness: float = 10.0,
-    damping: float = 1e-4,
     progress=None,
 ):
     """Per-vertex offsets beyond the model span.
@@ -427,15 +500,15 @@ def refine(
     edges : (E, 2) model edges
     active : (V,) bool vertices that may move
     surface, pose : the scan and the model -> scan similarity
-    iterations : int
-    max_distance : float, model units
-    smoothness : float, alpha
-    damping : float, beta
+    settings : RefineSettings
+        Iterations, rejection distance, ``alpha`` and ``beta``.
 
     Returns
     -------
     refined : (V, 3)
     """
+    iterations, max_distance = settings.iterations, settings.max_distance
+    smoothness, damping = settings.smoothness, settings.damping
     idx = np.flatnonzero(active)
     n_a = len(idx)
     local = np.full(len(vertices), -1)

@@ -82,6 +82,7 @@ from stages.schema import defaults, merged, section
 from .rigid import Similarity, umeyama
 
 __all__ = [
+    "FitEvidence",
     "GATE_DEFAULTS",
     "ON_FAIL",
     "Gate",
@@ -215,43 +216,63 @@ def pose_metrics(
     return out
 
 
-def fit_metrics(
-    pose: Similarity,
-    fitted_landmarks,
-    scan_landmarks,
-    base_landmarks,
-    report: dict,
-    textures: dict,
-    scan_vertices: np.ndarray,
-    skin_vertices: np.ndarray,
-    n_covered_skin: int,
-    covered_distance: float,
-    diag: float,
-    diagnose_above=None,
-) -> dict:
+@dataclass(frozen=True)
+class FitEvidence:
+    """The finished registration as the gate's fit checks see it.
+
+    Attributes
+    ----------
+    pose : Similarity
+        The fitted pose (model -> scan).
+    fitted_landmarks : (68, 3)
+        The fitted mesh's landmark vertices (model frame).
+    scan_landmarks : (68, 3) or None
+        Scan frame.
+    base_landmarks : (68, 3)
+        The starting shape's landmark vertices (model frame).
+    scan_vertices : (N, 3)
+        Scan frame.
+    skin_vertices : (S, 3)
+        The registered mesh's covered skin vertices, model frame.
+    n_covered_skin : int
+    covered_distance, diag : float
+        Model units.
+    """
+
+    pose: Similarity
+    fitted_landmarks: np.ndarray
+    scan_landmarks: np.ndarray | None
+    base_landmarks: np.ndarray
+    scan_vertices: np.ndarray
+    skin_vertices: np.ndarray
+    n_covered_skin: int
+    covered_distance: float
+    diag: float
+
+
+def fit_metrics(evidence: FitEvidence, report: dict, textures: dict, diagnose_above=None) -> dict:
     """Every metric of the finished registration (see the module docstring).
 
     Parameters
     ----------
-    pose : Similarity
-        The fitted pose (model -> scan).
-    fitted_landmarks : (68, 3) the fitted mesh's landmark vertices (model frame)
-    scan_landmarks : (68, 3) or None, scan frame
-    base_landmarks : (68, 3) the starting shape's landmark vertices (model frame)
+    evidence : FitEvidence
+        Pose, landmarks, scan and covered skin vertices, distances.
     report : dict
         :func:`~stages.register.phases.registration_report`'s report (residuals, coverage).
     textures : dict of tile -> dict
         The baked tiles (empty when nothing was baked).
-    scan_vertices : (N, 3) scan frame
-    skin_vertices : (S, 3) the registered mesh's covered skin vertices, model frame
-    n_covered_skin : int
-    covered_distance, diag : float
-        Model units.
     diagnose_above : float, optional
         Fitted landmark residual (percent) above which ``landmark_diagnosis`` says what is
         wrong with the landmarks.
     """
-    out = pose_metrics(pose, base_landmarks, scan_landmarks, diag)
+    e = evidence
+    pose, diag, scan_landmarks, fitted_landmarks = (
+        e.pose,
+        e.diag,
+        e.scan_landmarks,
+        e.fitted_landmarks,
+    )
+    out = pose_metrics(pose, e.base_landmarks, scan_landmarks, diag)
     out["landmark_residual_percent"] = None
     if scan_landmarks is not None:
         _, res = _landmark_fit(fitted_landmarks, scan_landmarks, diag)
@@ -272,12 +293,12 @@ def fit_metrics(
         out["texture_coverage"] = cov / max(inside, 1)
         out["albedo_signal"] = lit / cov if cov else 0.0
     density = 0.0
-    if out["pose_finite"] and n_covered_skin and len(skin_vertices):
-        pts = pose.inverse_apply(scan_vertices)
-        from scipy.spatial import cKDTree
+    if out["pose_finite"] and e.n_covered_skin and len(e.skin_vertices):
+        pts = pose.inverse_apply(e.scan_vertices)
+        from scipy.spatial import cKDTree  # heavy: scipy, only once a registration is done
 
-        d, _ = cKDTree(skin_vertices).query(pts, distance_upper_bound=covered_distance)
-        density = float(np.count_nonzero(np.isfinite(d)) / n_covered_skin)
+        d, _ = cKDTree(e.skin_vertices).query(pts, distance_upper_bound=e.covered_distance)
+        density = float(np.count_nonzero(np.isfinite(d)) / e.n_covered_skin)
     out["scan_density"] = density
     return out
 

@@ -16,14 +16,23 @@ import numpy as np
 from stages.facemodel import FaceModel
 from stages.facemodel.surface import skin_triangles
 
-from .bake import bake_tile
-from .fit import LinearModel, correspondences, fit_model, measured_vertices, refine
+from .bake import BakeMesh, BakeScan, bake_tile
+from .fit import (
+    FitSchedule,
+    LinearModel,
+    RefineSettings,
+    correspondences,
+    fit_model,
+    measured_vertices,
+    refine,
+)
 from .geometry import SurfaceQuery, vertex_normals
 from .rigid import Similarity, coarse_alignment, umeyama
 from .scan import Scan
 
 __all__ = [
     "FitResult",
+    "Phases",
     "Problem",
     "Refinement",
     "RigidResult",
@@ -265,12 +274,14 @@ def rigid_alignment(
         surface,
         pose,
         np.zeros(0),
-        iterations=int(p["rigid_iterations"]),
-        max_distance=p["rigid_max_distance"] * diag,
-        min_distance=p["fit_max_distance"] * diag,
-        keep=p["rigid_keep"],
-        point_weight=p["point_weight"],
-        tol=p["fit_tolerance"] * diag,
+        FitSchedule(
+            iterations=int(p["rigid_iterations"]),
+            max_distance=p["rigid_max_distance"] * diag,
+            min_distance=p["fit_max_distance"] * diag,
+            keep=p["rigid_keep"],
+            point_weight=p["point_weight"],
+            tol=p["fit_tolerance"] * diag,
+        ),
     )
     seconds = time.perf_counter() - t0
     progress(
@@ -308,11 +319,7 @@ def model_fit(
         if rigid.flipped:
             surface.flip_normals()
     landmarks = None if scan.landmarks is None else (model.landmarks, scan.landmarks)
-    shared = {
-        "min_distance": p["min_distance"] * diag,
-        "point_weight": p["point_weight"],
-        "landmarks": landmarks,
-    }
+    shared = {"min_distance": p["min_distance"] * diag, "point_weight": p["point_weight"]}
     coeffs, pose, finfo = fit_model(
         problem.lin,
         problem.skin_tris,
@@ -320,12 +327,15 @@ def model_fit(
         surface,
         pose,
         np.zeros(len(problem.lin.basis)),
-        iterations=int(p["fit_iterations"]),
-        max_distance=p["fit_max_distance"] * diag,
-        keep=p["fit_keep"],
-        tol=p["fit_tolerance"] * diag,
-        landmark_weight=p["landmark_weight"],
-        **shared,
+        FitSchedule(
+            iterations=int(p["fit_iterations"]),
+            max_distance=p["fit_max_distance"] * diag,
+            keep=p["fit_keep"],
+            tol=p["fit_tolerance"] * diag,
+            landmark_weight=p["landmark_weight"],
+            **shared,
+        ),
+        landmarks=landmarks,
     )
     if int(p["polish_iterations"]) > 0:  # from the first fit, on pairs within min_distance
         polish_landmarks = "polish_landmark_weight" + ("_neutral" if problem.is_neutral else "")
@@ -336,12 +346,15 @@ def model_fit(
             surface,
             pose,
             coeffs,
-            iterations=int(p["polish_iterations"]),
-            max_distance=shared["min_distance"],
-            keep=p["polish_keep"],
-            tol=p["polish_tolerance"] * diag,
-            landmark_weight=p[polish_landmarks],
-            **shared,
+            FitSchedule(
+                iterations=int(p["polish_iterations"]),
+                max_distance=shared["min_distance"],
+                keep=p["polish_keep"],
+                tol=p["polish_tolerance"] * diag,
+                landmark_weight=p[polish_landmarks],
+                **shared,
+            ),
+            landmarks=landmarks,
         )
         finfo = {**pinfo, "iterations": finfo["iterations"] + pinfo["iterations"]}
     fit_vertices = problem.lin.vertices(coeffs)
@@ -369,10 +382,12 @@ def refine_fit(model: FaceModel, problem: Problem, fit: FitResult, p: dict) -> R
         skin,
         fit.surface,
         fit.pose,
-        iterations=int(p["refine_iterations"]),
-        max_distance=p["min_distance"] * diag,
-        smoothness=p["smoothness"],
-        damping=p["damping"],
+        RefineSettings(
+            max_distance=p["min_distance"] * diag,
+            iterations=int(p["refine_iterations"]),
+            smoothness=p["smoothness"],
+            damping=p["damping"],
+        ),
     )
     normals = vertex_normals(vertices, problem.skin_tris)
     skin_idx = np.flatnonzero(skin)
@@ -437,22 +452,19 @@ def bake_textures(
         if flipped:
             surface_model.flip_normals()
         displacement = model_unit_displacement(model, scan, fit.pose.scale)
+        mesh = BakeMesh(
+            bake_vertices, bake_normals, problem.skin_tris, model.uvs, problem.skin_uv_tris
+        )
+        source = BakeScan(
+            surface_model, scan.uvs, scan.uv_tris, scan.albedo, displacement, scan.edit
+        )
         for tile in model.skin_tiles:  # a handful of UDIM tiles
             textures[tile] = bake_tile(
-                bake_vertices,
-                bake_normals,
-                problem.skin_tris,
-                model.uvs,
-                problem.skin_uv_tris,
+                mesh,
+                source,
                 tile,
                 int(texture_size),
-                surface_model,
-                scan.uvs,
-                scan.uv_tris,
-                scan.albedo,
-                displacement,
                 p["bake_distance"] * problem.diag,
-                edit=scan.edit,
                 pad=int(p["pad"]),
             )
             cov = textures[tile]["coverage"]
@@ -469,21 +481,38 @@ def bake_textures(
 FAR_PERCENT = 0.5
 
 
+@dataclass
+class Phases:
+    """What the phases of one registration found, for its report and its quality gate.
+
+    Attributes
+    ----------
+    problem : Problem
+    rigid : RigidResult
+    fit : FitResult
+    refined : Refinement
+    textures : dict of tile -> dict
+        What :func:`bake_textures` baked (empty when nothing was baked).
+    times : dict of phase -> float
+        Seconds of every phase.
+    """
+
+    problem: Problem
+    rigid: RigidResult
+    fit: FitResult
+    refined: Refinement
+    textures: dict
+    times: dict
+
+
 def registration_report(
-    model: FaceModel,
-    scan: Scan,
-    problem: Problem,
-    rigid: RigidResult,
-    fit: FitResult,
-    refined: Refinement,
-    textures: dict,
-    times: dict,
-    p: dict,
-    progress=print,
+    model: FaceModel, scan: Scan, phases: Phases, p: dict, progress=print
 ) -> dict:
     """The report of one registration (residuals, coverage, iterations, pose, seconds,
     parameters); logs its summary line.
     """
+    problem, rigid, fit, refined = phases.problem, phases.rigid, phases.fit, phases.refined
+    textures, times = phases.textures, phases.times
     face = model.regions["face"]
     residuals, covered = refined.residuals, refined.covered
     res_face = residuals[face & covered]

@@ -14,9 +14,10 @@ from stages.facemodel import FaceModel, load
 from stages.imageio import write_image
 from stages.io import atomic_path, write_text
 
-from .gate import Gate, check_gate, check_on_fail, fit_metrics, pose_metrics
+from .gate import FitEvidence, Gate, check_gate, check_on_fail, fit_metrics, pose_metrics
 from .params import DEFAULT_PARAMS, check_params
 from .phases import (
+    Phases,
     bake_textures,
     model_fit,
     refine_fit,
@@ -29,6 +30,7 @@ from .scan import Scan, load_scan
 
 __all__ = [
     "DEFAULT_PARAMS",
+    "RegistrationOutputs",
     "RegistrationResult",
     "check_params",
     "read_registration",
@@ -234,44 +236,23 @@ def register_scan(
     problem = setup_problem(model, p, inputs.is_neutral, inputs.identity, inputs.offsets)
     checks = Gate(thresholds, mode, scan.paths["mesh"], progress)
     rigid = rigid_alignment(model, scan, problem, p, progress)
-    base_landmarks = problem.base[model.landmarks]
-    _check_rigid(checks, model, scan, problem, rigid.pose, base_landmarks)
+    _check_rigid(checks, model, scan, problem, rigid.pose, problem.base[model.landmarks])
     fit = model_fit(model, scan, problem, rigid, p, progress)
     refined = refine_fit(model, problem, fit, p)
     textures, bake_seconds = bake_textures(
         model, scan, problem, fit, refined, rigid.flipped, texture_size, p, progress
     )
-    times = {
-        "load": inputs.seconds,
-        "rigid": rigid.seconds,
-        "fit": fit.seconds,
-        "refine": refined.seconds,
-        "bake": bake_seconds,
-    }
-    report = registration_report(
-        model, scan, problem, rigid, fit, refined, textures, times, p, progress
-    )
-    metrics = fit_metrics(
-        fit.pose,
-        refined.vertices[model.landmarks],
-        scan.landmarks,
-        base_landmarks,
-        report,
-        textures,
-        scan.vertices,
-        refined.vertices[refined.covered],
-        int(refined.covered.sum()),
-        p["covered_distance"] * problem.diag,
-        problem.diag,
-        thresholds["max_landmark_residual_percent"],
-    )
-    checks.check("fit", metrics)
-    report["gate"] = checks.as_dict()
-    progress(
-        "quality gate: passed"
-        if checks.passed
-        else f"quality gate: FAILED ({', '.join(checks.failed)}); outputs are flagged"
-    )
+    times = {"load": inputs.seconds, "rigid": rigid.seconds, "fit": fit.seconds}
+    times.update(refine=refined.seconds, bake=bake_seconds)
+    phases = Phases(problem, rigid, fit, refined, textures, times)
+    report = registration_report(model, scan, phases, p, progress)
+    _check_fit(checks, model, scan, phases, report, p)
+    return _result(model, scan, phases, report)
+
+
+def _result(model: FaceModel, scan: Scan, phases: Phases, report: dict) -> RegistrationResult:
+    """The registration's result from its phases and its report."""
+    fit, refined = phases.fit, phases.refined
     return RegistrationResult(
         vertices=refined.vertices,
         fit_vertices=fit.vertices,
@@ -282,9 +263,34 @@ def register_scan(
         transform=fit.pose,
         residuals=refined.residuals,
         covered=refined.covered,
-        textures=textures,
+        textures=phases.textures,
         report=report,
         scan=scan,
+    )
+
+
+def _check_fit(checks: Gate, model, scan, phases: Phases, report: dict, p: dict) -> None:
+    """The quality gate's checks of the finished registration; its verdict goes into
+    ``report["gate"]`` and the log."""
+    problem, fit, refined = phases.problem, phases.fit, phases.refined
+    evidence = FitEvidence(
+        pose=fit.pose,
+        fitted_landmarks=refined.vertices[model.landmarks],
+        scan_landmarks=scan.landmarks,
+        base_landmarks=problem.base[model.landmarks],
+        scan_vertices=scan.vertices,
+        skin_vertices=refined.vertices[refined.covered],
+        n_covered_skin=int(refined.covered.sum()),
+        covered_distance=p["covered_distance"] * problem.diag,
+        diag=problem.diag,
+    )
+    bound = checks.thresholds["max_landmark_residual_percent"]
+    checks.check("fit", fit_metrics(evidence, report, phases.textures, bound))
+    report["gate"] = checks.as_dict()
+    checks.progress(
+        "quality gate: passed"
+        if checks.passed
+        else f"quality gate: FAILED ({', '.join(checks.failed)}); outputs are flagged"
     )
 
 
@@ -363,18 +369,33 @@ def preview_image(model: FaceModel, result: RegistrationResult, size: int = 512)
     return np.concatenate([left, right], axis=1)
 
 
+@dataclass(frozen=True)
+class RegistrationOutputs:
+    """The files of one registration (see :func:`run_register`); None skips that output.
+
+    Attributes
+    ----------
+    npz : path
+    textures_dir : path or None
+    report_json : path or None
+    preview_png : path or None
+    """
+
+    npz: object
+    textures_dir: object = None
+    report_json: object = None
+    preview_png: object = None
+
+
 def write_outputs(
-    model: FaceModel,
-    result: RegistrationResult,
-    out_npz,
-    out_textures_dir,
-    out_report_json,
-    out_preview_png,
+    model: FaceModel, result: RegistrationResult, outputs: RegistrationOutputs
 ) -> None:
     """Write the npz, baked textures, report and preview of a registration atomically.
 
     The report is strict JSON: non-finite numbers are written as ``null``.
     """
+    out_npz, out_textures_dir = outputs.npz, outputs.textures_dir
+    out_report_json, out_preview_png = outputs.report_json, outputs.preview_png
     T = result.transform
     gate = result.report.get("gate", {})
     with atomic_path(out_npz) as tmp:
@@ -417,10 +438,7 @@ def write_outputs(
 def run_register(
     model_path,
     scan_dir,
-    out_npz,
-    out_textures_dir,
-    out_report_json,
-    out_preview_png,
+    outputs: RegistrationOutputs,
     *,
     neutral_npz=None,
     texture_size: int = 1024,
@@ -431,9 +449,9 @@ def run_register(
 ) -> RegistrationResult:
     """Register ``scan_dir`` against the model file and write every output.
 
-    Outputs: ``out_npz`` (``vertices``, ``fit_vertices``, ``identity``, ``expression``,
+    Outputs (``outputs``): ``npz`` (``vertices``, ``fit_vertices``, ``identity``, ``expression``,
     ``identity_names``, ``expression_names``, ``scale``, ``R``, ``t``, ``transform`` (3, 4)
-    ``[sR | t]``, ``residuals``, ``covered``, ``model_name``); in ``out_textures_dir``
+    ``[sR | t]``, ``residuals``, ``covered``, ``model_name``); in ``textures_dir``
     ``albedo.<tile>.exr``, ``displacement.<tile>.exr``, ``coverage.<tile>.png`` and
     ``edit.<tile>.png`` (the baked edit layer, black without one) per skin tile; the report JSON
     and the preview PNG. The npz also holds ``gate_passed`` and ``gate_failed`` (the quality
@@ -451,6 +469,6 @@ def run_register(
         on_fail=on_fail,
         progress=progress,
     )
-    write_outputs(model, result, out_npz, out_textures_dir, out_report_json, out_preview_png)
-    progress(f"wrote {out_npz}, textures in {out_textures_dir}, {out_report_json}")
+    write_outputs(model, result, outputs)
+    progress(f"wrote {outputs.npz}, textures in {outputs.textures_dir}, {outputs.report_json}")
     return result

@@ -2,7 +2,8 @@
 
 Public API
 ----------
-- :func:`simulate_identity` writes ``out_dir/<identity>/`` atomically and returns its manifest.
+- :func:`simulate_identity` writes ``out_dir/<identity>/`` atomically and returns its manifest;
+  :class:`ScanCapture` groups how the scanner delivers each scan.
 - :func:`identity_table`, :func:`check_sim_config`, :data:`DEFAULT_POSED_EXPRESSIONS`.
 - Readers: :func:`read_manifest`, :func:`load_truth`, :func:`scan_paths`, :func:`truth_paths`,
   :func:`to_model_frame`, :func:`to_scan_frame`.
@@ -16,6 +17,7 @@ _EXPORTS = {
     "DEFAULT_POSED_EXPRESSIONS": ".config",
     "NEUTRAL": ".config",
     "STAGE_ID": ".config",
+    "ScanCapture": ".config",
     "check_sim_config": ".config",
     "identity_table": ".config",
     "load_truth": ".truth",

@@ -46,6 +46,92 @@ def _strands(g, zone: np.ndarray, count: int, length: float, width: int) -> np.n
     return mask > 0
 
 
+def _stubble(g, neck: np.ndarray, hockey: np.ndarray, width: int) -> np.ndarray:
+    """Stubble dots on the neck outside the hockey mask, (S, S) bool."""
+    S = neck.shape[0]
+    cand = np.flatnonzero((neck & ~hockey).reshape(-1))
+    dots = np.zeros(S * S, np.uint8)
+    dots[cand[g.random(cand.size, dtype=np.float32) < 0.03]] = 1
+    dots = cv2.dilate(dots.reshape(S, S), np.ones((width, width), np.uint8)) > 0
+    return dots & neck & ~hockey
+
+
+def _speckle(g, covered: np.ndarray, hockey: np.ndarray) -> np.ndarray:
+    """Speckle: isolated texels, 4x sparser inside the hockey mask, (S, S) bool."""
+    S = covered.shape[0]
+    cand = np.flatnonzero(covered.reshape(-1))
+    picks = cand[g.random(cand.size, dtype=np.float32) < 3e-4]
+    picks = picks[~hockey.reshape(-1)[picks] | (g.random(picks.size) < 0.25)]
+    speckle = np.zeros(S * S, bool)
+    speckle[picks] = True
+    return speckle.reshape(S, S)
+
+
+def _specular_blobs(g, hockey: np.ndarray, area: int, k: float) -> np.ndarray:
+    """Strength of a few specular blobs on the face, (S, S) float32 (zero off the blobs)."""
+    S = hockey.shape[0]
+    blobs = np.zeros((S, S), np.float32)
+    face_texels = np.flatnonzero(hockey.reshape(-1))
+    if face_texels.size > 0.05 * area:  # tiles that hold the face, not a seam sliver
+        n_blobs = int(g.integers(2, 6))
+        yy, xx = np.divmod(g.choice(face_texels, n_blobs), S)
+        for y, x, r in zip(yy, xx, g.uniform(3, 9, n_blobs) * k, strict=True):  # a few blobs
+            y0, y1 = max(0, int(y - 3 * r)), min(S, int(y + 3 * r) + 1)
+            x0, x1 = max(0, int(x - 3 * r)), min(S, int(x + 3 * r) + 1)
+            gy, gx = np.mgrid[y0:y1, x0:x1]
+            blob = np.exp(-((gy - y) ** 2 + (gx - x) ** 2) / (2 * r * r)).astype(
+                np.float32, copy=False
+            )
+            blobs[y0:y1, x0:x1] = np.maximum(blobs[y0:y1, x0:x1], blob)
+    return blobs
+
+
+def _compose(albedo, displacement, hair_colour, gens, layers: dict, blobs):
+    """The true textures of a tile with every artefact layer composed in.
+
+    Parameters
+    ----------
+    albedo : (S, S, 3) float32
+    displacement : (S, S) float32
+    hair_colour : (3,) float
+        The identity's hair colour.
+    gens : (Generator, Generator)
+        The scan's generator (strand colours) and the identity's (speckle values).
+    layers : dict of str -> (S, S) bool
+        ``strands``, ``stubble``, ``speckle`` and ``specular`` texels.
+    blobs : (S, S) float32
+        Strength of the specular blobs.
+
+    Returns
+    -------
+    raw_albedo : (S, S, 3) float32
+    raw_displacement : (S, S) float32
+    """
+    scan_g, g = gens
+    strands, stubble, speckle, specular = (
+        layers[k] for k in ("strands", "stubble", "speckle", "specular")
+    )
+    raw_a = albedo.copy()
+    raw_d = displacement.copy()
+    hair_rgb = hair_colour.astype(np.float32, copy=False)
+    # strand colours per scan: their count varies (moved strands), so they must not shift the
+    # identity stream that draws the speckle values below
+    raw_a[strands] = hair_rgb * scan_g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(
+        np.float32, copy=False
+    )
+    raw_d[strands] += 0.02
+    raw_a[stubble] *= 0.35
+    raw_d[stubble] += 0.004
+    n_sp = int(speckle.sum())
+    raw_a[speckle] = g.uniform(0.0, 1.0, (n_sp, 1)).astype(np.float32, copy=False) * np.ones(
+        3, np.float32
+    )
+    raw_d[speckle] += g.normal(0.0, 0.03, n_sp).astype(np.float32, copy=False)
+    raw_a[specular] += (0.6 * blobs[specular])[:, None]
+    raw_d[specular] += (0.004 * blobs[specular]).astype(np.float32, copy=False)
+    return raw_a, raw_d
+
+
 def artefact_layers(
     g: np.random.Generator,
     identity: Identity,
@@ -96,52 +182,14 @@ def artefact_layers(
     scan_g, g = g, hair  # every draw below is the identity's own
     stubble = np.zeros_like(covered)
     if identity.stubble:
-        cand = np.flatnonzero((neck & ~hockey).reshape(-1))
-        dots = np.zeros(S * S, np.uint8)
-        dots[cand[g.random(cand.size, dtype=np.float32) < 0.03]] = 1
-        dots = cv2.dilate(dots.reshape(S, S), np.ones((width, width), np.uint8)) > 0
-        stubble = dots & neck & ~hockey
-    # speckle: isolated texels, 4x sparser inside the hockey mask
-    cand = np.flatnonzero(covered.reshape(-1))
-    picks = cand[g.random(cand.size, dtype=np.float32) < 3e-4]
-    picks = picks[~hockey.reshape(-1)[picks] | (g.random(picks.size) < 0.25)]
-    speckle = np.zeros(S * S, bool)
-    speckle[picks] = True
-    speckle = speckle.reshape(S, S)
-    # specular blobs on the face
-    blobs = np.zeros((S, S), np.float32)
-    face_texels = np.flatnonzero(hockey.reshape(-1))
-    if face_texels.size > 0.05 * area:  # tiles that hold the face, not a seam sliver
-        n_blobs = int(g.integers(2, 6))
-        yy, xx = np.divmod(g.choice(face_texels, n_blobs), S)
-        for y, x, r in zip(yy, xx, g.uniform(3, 9, n_blobs) * k, strict=True):  # a few blobs
-            y0, y1 = max(0, int(y - 3 * r)), min(S, int(y + 3 * r) + 1)
-            x0, x1 = max(0, int(x - 3 * r)), min(S, int(x + 3 * r) + 1)
-            gy, gx = np.mgrid[y0:y1, x0:x1]
-            blob = np.exp(-((gy - y) ** 2 + (gx - x) ** 2) / (2 * r * r)).astype(
-                np.float32, copy=False
-            )
-            blobs[y0:y1, x0:x1] = np.maximum(blobs[y0:y1, x0:x1], blob)
+        stubble = _stubble(g, neck, hockey, width)
+    speckle = _speckle(g, covered, hockey)
+    blobs = _specular_blobs(g, hockey, area, k)
     specular = (blobs > 0.15) & covered
 
-    raw_a = albedo.copy()
-    raw_d = displacement.copy()
-    hair_rgb = identity.hair_colour.astype(np.float32, copy=False)
-    # strand colours per scan: their count varies (moved strands), so they must not shift the
-    # identity stream that draws the speckle values below
-    raw_a[strands] = hair_rgb * scan_g.uniform(0.7, 1.3, (int(strands.sum()), 1)).astype(
-        np.float32, copy=False
-    )
-    raw_d[strands] += 0.02
-    raw_a[stubble] *= 0.35
-    raw_d[stubble] += 0.004
+    layers = {"strands": strands, "stubble": stubble, "speckle": speckle, "specular": specular}
+    raw_a, raw_d = _compose(albedo, displacement, identity.hair_colour, (scan_g, g), layers, blobs)
     n_sp = int(speckle.sum())
-    raw_a[speckle] = g.uniform(0.0, 1.0, (n_sp, 1)).astype(np.float32, copy=False) * np.ones(
-        3, np.float32
-    )
-    raw_d[speckle] += g.normal(0.0, 0.03, n_sp).astype(np.float32, copy=False)
-    raw_a[specular] += (0.6 * blobs[specular])[:, None]
-    raw_d[specular] += (0.004 * blobs[specular]).astype(np.float32, copy=False)
     mask = strands | stubble | speckle | specular
     stats = {
         "hair": int(strands.sum()),

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,6 +23,28 @@ STAGE_ID = zlib.crc32(b"simulate")
 #: Scan folder of the neutral expression (reserved: no posed expression may use it).
 NEUTRAL = "neutral"
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+
+
+@dataclass(frozen=True)
+class ScanCapture:
+    """How the simulated scanner delivers each scan (the ``scans`` settings of one library).
+
+    Attributes
+    ----------
+    scan_texel_ratio : float
+        Texel density of the scan atlas relative to the model UV, on the skin tile where the
+        scan atlas is coarsest (see :func:`stages.simulate.capture.scan_texture_size`).
+    mesh_format : ``"obj"`` or ``"ply"``
+    write_landmarks : bool
+        Write the noisy ``landmarks.json`` beside each scan.
+    subdivisions : int
+        1-to-4 splits of the skin surface for the scan topology.
+    """
+
+    scan_texel_ratio: float = 1.5
+    mesh_format: str = "obj"
+    write_landmarks: bool = True
+    subdivisions: int = 1
 
 
 def rng(seed: int, identity_index: int, *purpose: int) -> np.random.Generator:
@@ -113,38 +136,48 @@ def check_sim_config(
     if mesh_format not in ("obj", "ply"):
         raise InputError(f"mesh_format must be 'obj' or 'ply', got {mesh_format!r}")
     identity_table(n_identities, n_with_expressions)  # counts
-    if isinstance(expressions, Mapping):
-        resolved = {str(k): dict(v) for k, v in expressions.items()}
-    else:
-        if isinstance(expressions, str):
-            expressions = [expressions]
-        resolved = {}
-        for name in expressions:
-            if name not in posed:
-                raise InputError(
-                    f"unknown posed expression {name!r}; known: " + ", ".join(sorted(posed))
-                )
-            resolved[str(name)] = dict(posed[name])
+    resolved = _resolve_expressions(expressions, posed)
     for name, weights in resolved.items():
-        if name == NEUTRAL or not _NAME_RE.match(name):
-            raise InputError(
-                f"posed expression name {name!r} is not allowed (reserved or not a plain "
-                "folder name: letters, digits, '_' and '-')"
-            )
-        if not weights:
-            raise InputError(f"posed expression {name!r} has no shape weights")
-        for shape, w in weights.items():
-            if shape not in shapes:
-                raise InputError(
-                    f"posed expression {name!r} uses unknown shape {shape!r}; the model has: "
-                    + ", ".join(shapes)
-                )
-            try:
-                weights[shape] = float(w)
-            except (TypeError, ValueError):
-                weights[shape] = float("nan")
-            if not np.isfinite(weights[shape]):
-                raise InputError(
-                    f"posed expression {name!r}: weight of {shape!r} is not a finite number"
-                )
+        _check_expression(name, weights, shapes)
     return resolved
+
+
+def _resolve_expressions(expressions, posed) -> dict[str, dict[str, float]]:
+    """``{name: {shape: weight}}`` copies of explicit expressions or of named posed ones."""
+    if isinstance(expressions, Mapping):
+        return {str(k): dict(v) for k, v in expressions.items()}
+    if isinstance(expressions, str):
+        expressions = [expressions]
+    resolved = {}
+    for name in expressions:
+        if name not in posed:
+            raise InputError(
+                f"unknown posed expression {name!r}; known: " + ", ".join(sorted(posed))
+            )
+        resolved[str(name)] = dict(posed[name])
+    return resolved
+
+
+def _check_expression(name: str, weights: dict, shapes: list) -> None:
+    """Check one resolved expression's name and shapes; its weights become floats in place."""
+    if name == NEUTRAL or not _NAME_RE.match(name):
+        raise InputError(
+            f"posed expression name {name!r} is not allowed (reserved or not a plain "
+            "folder name: letters, digits, '_' and '-')"
+        )
+    if not weights:
+        raise InputError(f"posed expression {name!r} has no shape weights")
+    for shape, w in weights.items():
+        if shape not in shapes:
+            raise InputError(
+                f"posed expression {name!r} uses unknown shape {shape!r}; the model has: "
+                + ", ".join(shapes)
+            )
+        try:
+            weights[shape] = float(w)
+        except (TypeError, ValueError):
+            weights[shape] = float("nan")
+        if not np.isfinite(weights[shape]):
+            raise InputError(
+                f"posed expression {name!r}: weight of {shape!r} is not a finite number"
+            )

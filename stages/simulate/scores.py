@@ -24,10 +24,13 @@ import json
 import os
 import sys
 
+import cv2
 import numpy as np
+import pandas as pd
 
-from stages.imageio import read_image
+from stages.imageio import read_image, write_image
 from stages.layout import RESULTS
+from stages.wrinkles.aggregate import softmax_weights
 
 __all__ = [
     "fine_mask_scores",
@@ -200,10 +203,6 @@ def residual_figure(residual: dict, out_png, title: str = "") -> np.ndarray:
     Grey is zero; the scale (white and black) is the largest scaled-truth magnitude, the same
     for the three panels. Writes an 8-bit PNG and returns it.
     """
-    import cv2
-
-    from stages.imageio import write_image
-
     rows = []
     for st, sx, res in residual["tiles"].values():
         scale = float(np.abs(st).max()) or float(np.abs(sx).max()) or 1.0
@@ -252,8 +251,6 @@ def wrinkle_map_corr(results, identity: str, expressions, temperature: float, sh
     -------
     dict expression -> {"corr": float, "texels": int}
     """
-    from stages.wrinkles.aggregate import softmax_weights
-
     expressions = list(expressions)
     est = {e: [] for e in expressions}
     tru = {e: [] for e in expressions}
@@ -293,8 +290,6 @@ def render_difference(full_dir, base_dir) -> list[dict]:
 
     Head pixels are those of the segmentation's non-background classes in the ``base`` render.
     """
-    import pandas as pd
-
     meta = pd.read_csv(os.path.join(base_dir, "metadata.csv"))
     rows = []
     for _, r in meta.iterrows():

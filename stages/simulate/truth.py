@@ -1,7 +1,8 @@
 """Readers of a simulated identity folder: manifest, scan inputs and ground truth.
 
 The pipeline reads only the scan inputs (:func:`scan_paths`); tests and evaluation read the
-``truth/`` folder through :func:`load_truth` and :func:`truth_paths`.
+``truth/`` folder through :func:`load_truth` and :func:`truth_paths`. :func:`write_json` writes
+the folder's JSON files as the simulator lays them out.
 """
 
 from __future__ import annotations
@@ -13,8 +14,14 @@ import os
 import numpy as np
 
 from stages.errors import InputError
+from stages.io import write_text
 
 from .scan import apply_pose, invert_pose
+
+
+def write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON with sorted keys, atomically."""
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
 def _read_json(path):

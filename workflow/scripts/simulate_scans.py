@@ -7,7 +7,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")
 
 from stages.facemodel import load  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
-from stages.simulate import simulate_identity  # noqa: E402
+from stages.simulate import ScanCapture, simulate_identity  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
@@ -20,9 +20,11 @@ with stage_run(sm.log[0], job=sm) as progress:
         identity_index=sm.params.index,
         expressions=sm.params.expressions,
         texture_size=sm.params.texture_size,
-        scan_texel_ratio=sm.params.scan_texel_ratio,
-        mesh_format=sm.params.mesh_format,
-        write_landmarks=sm.params.landmarks,
-        subdivisions=sm.params.subdivisions,
+        capture=ScanCapture(
+            scan_texel_ratio=sm.params.scan_texel_ratio,
+            mesh_format=sm.params.mesh_format,
+            write_landmarks=sm.params.landmarks,
+            subdivisions=sm.params.subdivisions,
+        ),
         progress=progress,
     )
