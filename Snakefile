@@ -33,23 +33,7 @@ include: "workflow/rules/wrinkles.smk"
 include: "workflow/rules/pool.smk"
 include: "workflow/rules/render.smk"
 include: "workflow/rules/evaluate.smk"
-
-
-def all_outputs():
-    """Every product of the configured run, and the outputs healed when the workflow loaded."""
-    return [
-        *healed_outputs(),
-        layout.MODEL,
-        layout.ATLAS_STATS,
-        *atlas_outputs(),
-        *scan_outputs(),
-        *registration_outputs(),
-        layout.evaluation("registration.csv"),
-        *cleaned_outputs(),
-        *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
-        *render_outputs(),
-        *evaluation_outputs(),
-    ]
+include: "workflow/rules/inputs/all.smk"
 
 
 rule all:

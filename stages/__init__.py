@@ -4,6 +4,8 @@ Every stage's logic lives here; ``workflow/scripts`` only adapts the Snakemake
 object to these functions. Nothing in this package imports ``snakemake``.
 """
 
+import os
+
 __version__ = "0.1.0"
 
 
@@ -16,12 +18,10 @@ def _no_numpy_hugepages() -> None:
     4096 px identity with 8 expressions took 144 s with the advice and 124 s without it
     (tests/bench/bench_simulate.py). ``NUMPY_MADVISE_HUGEPAGE=1`` in the environment keeps it.
     """
-    import os
-
     if os.environ.get("NUMPY_MADVISE_HUGEPAGE") == "1":
         return
     try:
-        from numpy.core import multiarray
+        from numpy.core import multiarray  # numpy's private module: guarded, as it may move
     except ImportError:  # pragma: no cover - other numpy layouts
         return
     setter = getattr(multiarray, "_set_madvise_hugepage", None)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import hashlib
 import os
 import re
 
@@ -143,8 +144,6 @@ def closure_digest(paths, root) -> str:
     The code parameter of a rule (``code_hash`` in ``workflow/rules/common.smk``): it changes
     exactly when the code its script runs changes, wherever the work directory lies.
     """
-    import hashlib
-
     digest = hashlib.sha256()
     for path in paths:
         name = os.path.relpath(os.fspath(path), os.fspath(root))

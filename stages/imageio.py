@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import OpenImageIO as oiio
@@ -105,8 +106,6 @@ def is_display_encoded(path) -> bool:
     their header names a linear colour space; float formats (EXR, float TIFF) hold linear
     values. From the header only.
     """
-    import OpenImageIO as oiio
-
     path = os.fspath(path)
     inp = _open(path)
     try:
@@ -485,8 +484,6 @@ class BackgroundWriter:
     """
 
     def __init__(self, pending: int = 1):
-        from concurrent.futures import ThreadPoolExecutor
-
         if pending < 1:
             raise ValueError(f"pending must be at least 1, got {pending}")
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="image-writer")

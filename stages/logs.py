@@ -14,6 +14,7 @@ import time
 import traceback
 
 from stages.errors import InputError
+from stages.records import damaged_inputs, producer, write_record
 
 
 def is_notice(message: str) -> bool:
@@ -67,8 +68,6 @@ def _damage_note(job, path=None) -> str:
     """
     if job is None:
         return ""
-    from stages.records import damaged_inputs, producer
-
     try:  # the note must not hide the job's own error
         if path is None:
             damaged = damaged_inputs(job.input)
@@ -120,8 +119,6 @@ def stage_run(log_path=None, job=None, *, salvage=False, fingerprint=None):
     try:
         yield progress
         if job is not None:
-            from stages.records import write_record
-
             wildcards = dict(job.wildcards.items())
             write_record(job.rule, job.output, wildcards, salvage=salvage, fingerprint=fingerprint)
     except InputError as exc:

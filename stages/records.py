@@ -22,9 +22,12 @@ import dataclasses
 import hashlib
 import json
 import os
+import shutil
 import time
 import typing
 import urllib.parse
+
+from stages.io import write_text
 
 #: Folder of the records, relative to the working directory.
 RECORDS = os.path.join(".snakemake", "records")
@@ -174,8 +177,6 @@ def write_record(
 
 
 def _write(path, doc: dict) -> None:
-    from stages.io import write_text
-
     write_text(path, json.dumps(doc, separators=(",", ":")) + "\n")
 
 
@@ -370,8 +371,6 @@ def salvaged(rule: str, wildcards: dict, outputs, current: str, root=RECORDS) ->
     the result is empty. ``name`` is relative to the output folder; the caller verifies each
     file's sha256 before it reuses it.
     """
-    import shutil
-
     folders = {os.fspath(o): salvage_path(o) for o in outputs}
     present = {o: f for o, f in folders.items() if os.path.isdir(f)}
     if not present:

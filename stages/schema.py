@@ -12,6 +12,8 @@ import copy
 import dataclasses
 import functools
 
+import yaml
+
 from stages.errors import InputError
 from stages.shipped import schema_path
 
@@ -21,8 +23,6 @@ SCHEMA_PATH = schema_path("config.schema.yaml")
 
 @functools.cache
 def _schema() -> dict:
-    import yaml
-
     with open(SCHEMA_PATH) as fh:
         return yaml.safe_load(fh)
 

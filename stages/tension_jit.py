@@ -54,7 +54,7 @@ def _kernels():
     if _choice() == "numpy":
         return None
     try:
-        from numba import njit, prange
+        from numba import njit, prange  # heavy: compiles on first use, kept out of the DAG load
     except ImportError:
         return None
 

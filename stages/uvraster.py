@@ -187,6 +187,94 @@ def _triangle_setup(uvs, tris, size, tile):
     return ids, x0[ids], y0[ids], a1, b1, a2, b2, r_lo[ids], r_hi[ids]
 
 
+def _row_spans(setup, nrows, g0, g1, size):
+    """Level 1 of :func:`_lookup_flat`: the column span of each (triangle, row) item.
+
+    ``setup`` is :func:`_triangle_setup`'s tuple, ``[g0, g1)`` the kept triangles of this
+    group. Returns ``(item_t, row, c0, ncols, ia1, ia2, id1, id2)`` for the items whose span
+    holds a texel centre (None when none does); along a row the barycentrics are
+    ``l = a x + d``.
+    """
+    ids, x0, y0, a1, b1, a2, b2, r_lo, r_hi = setup
+    eps = BARY_EPS
+    cnt = nrows[g0:g1]
+    n_items = int(cnt.sum())
+    item_t = np.repeat(np.arange(g0, g1), cnt)  # index into the kept-triangle arrays
+    first = np.cumsum(cnt) - cnt
+    row = np.repeat(r_lo[g0:g1] - first, cnt) + np.arange(n_items)
+    # Along this row the barycentrics are affine in x: l = a x + d.
+    dy = row + 0.5 - y0[item_t]
+    ia1, ia2 = a1[item_t], a2[item_t]
+    ix0 = x0[item_t]
+    id1 = b1[item_t] * dy - ia1 * ix0
+    id2 = b2[item_t] * dy - ia2 * ix0
+    ia0 = -(ia1 + ia2)
+    id0 = 1.0 - id1 - id2
+    # Solve a x + d >= -eps for each of the three coordinates -> column interval.
+    lo = np.full(n_items, -np.inf)
+    hi = np.full(n_items, np.inf)
+    for a, d in ((ia0, id0), (ia1, id1), (ia2, id2)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = (-eps - d) / a
+        pos, neg = a > 0, a < 0
+        lo = np.where(pos, np.maximum(lo, bound), lo)
+        hi = np.where(neg, np.minimum(hi, bound), hi)
+        # a == 0: the coordinate is constant along the row; it either always passes or
+        # never does.
+        flat_fail = (a == 0) & (d < -eps)
+        hi = np.where(flat_fail, -np.inf, hi)
+    # Widen a hair so the span is conservative; the direct test below decides.
+    slack = 1e-6
+    c0 = np.ceil(np.clip(lo - slack - 0.5, -1.0, size)).astype(np.int64)
+    c1 = np.floor(np.clip(hi + slack - 0.5, -1.0, size)).astype(np.int64)
+    c0 = np.maximum(c0, 0)
+    c1 = np.minimum(c1, size - 1)
+    ncols = np.maximum(c1 - c0 + 1, 0)
+    has = ncols > 0
+    if not has.any():
+        return None
+    return (item_t[has], row[has], c0[has], ncols[has], ia1[has], ia2[has], id1[has], id2[has])
+
+
+def _scatter_run(spans, s0, s1, ids, size, out):
+    """Level 2 of :func:`_lookup_flat`: test the texels of items ``[s0, s1)`` and write them.
+
+    ``spans`` is :func:`_row_spans`' tuple, ``out`` the ``(tri_flat, bary_flat)`` pair; the
+    highest triangle index wins a texel, whatever the order of evaluation.
+    """
+    item_t, row, c0, ncols, ia1, ia2, id1, id2 = spans
+    tri_flat, bary_flat = out
+    eps = BARY_EPS
+    k = ncols[s0:s1]
+    n = int(k.sum())
+    first = np.cumsum(k) - k
+    local = np.arange(n) - np.repeat(first, k)  # column offset within the item's span
+    col = np.repeat(c0[s0:s1], k) + local
+    del local
+    xc = col + 0.5
+    l1 = np.repeat(ia1[s0:s1], k) * xc
+    l1 += np.repeat(id1[s0:s1], k)
+    l2 = np.repeat(ia2[s0:s1], k) * xc
+    l2 += np.repeat(id2[s0:s1], k)
+    del xc
+    l0 = 1.0 - l1
+    l0 -= l2
+    inside = l0 >= -eps
+    inside &= l1 >= -eps
+    inside &= l2 >= -eps
+    sel = np.flatnonzero(inside)
+    del inside
+    lin = np.repeat(row[s0:s1] * size, k)[sel] + col[sel]
+    tri = np.repeat(ids[item_t[s0:s1]].astype(np.int32), k)[sel]
+    np.maximum.at(tri_flat, lin, tri)
+    win = tri_flat[lin] == tri
+    if not win.all():
+        sel, lin = sel[win], lin[win]
+    bary_flat[lin, 0] = l0[sel]
+    bary_flat[lin, 1] = l1[sel]
+    bary_flat[lin, 2] = l2[sel]
+
+
 def _lookup_flat(uvs, tris, size, tile, chunk_texels):
     """Core pass: flat ``(size*size,)`` triangle ids and ``(size*size, 3)`` barycentrics."""
     if int(chunk_texels) < 1:
@@ -200,83 +288,18 @@ def _lookup_flat(uvs, tris, size, tile, chunk_texels):
     if len(tris) > np.iinfo(np.int32).max:
         raise ValueError("too many triangles for int32 triangle ids")
 
-    ids, x0, y0, a1, b1, a2, b2, r_lo, r_hi = _triangle_setup(uvs, tris, size, tile)
+    setup = _triangle_setup(uvs, tris, size, tile)
+    r_lo, r_hi = setup[7], setup[8]
     nrows = r_hi - r_lo + 1
-    eps = BARY_EPS
-
     # Level 1: groups of triangles with a bounded number of (triangle, row) items (each item
     # carries ~a dozen float64 temporaries, hence the smaller bound).
     for g0, g1 in _chunks(nrows, max(1, limit // 8)):
-        cnt = nrows[g0:g1]
-        n_items = int(cnt.sum())
-        item_t = np.repeat(np.arange(g0, g1), cnt)  # index into the kept-triangle arrays
-        first = np.cumsum(cnt) - cnt
-        row = np.repeat(r_lo[g0:g1] - first, cnt) + np.arange(n_items)
-        # Along this row the barycentrics are affine in x: l = a x + d.
-        dy = row + 0.5 - y0[item_t]
-        ia1, ia2 = a1[item_t], a2[item_t]
-        ix0 = x0[item_t]
-        id1 = b1[item_t] * dy - ia1 * ix0
-        id2 = b2[item_t] * dy - ia2 * ix0
-        ia0 = -(ia1 + ia2)
-        id0 = 1.0 - id1 - id2
-        # Solve a x + d >= -eps for each of the three coordinates -> column interval.
-        lo = np.full(n_items, -np.inf)
-        hi = np.full(n_items, np.inf)
-        for a, d in ((ia0, id0), (ia1, id1), (ia2, id2)):
-            with np.errstate(divide="ignore", invalid="ignore"):
-                bound = (-eps - d) / a
-            pos, neg = a > 0, a < 0
-            lo = np.where(pos, np.maximum(lo, bound), lo)
-            hi = np.where(neg, np.minimum(hi, bound), hi)
-            # a == 0: the coordinate is constant along the row; it either always passes or
-            # never does.
-            flat_fail = (a == 0) & (d < -eps)
-            hi = np.where(flat_fail, -np.inf, hi)
-        # Widen a hair so the span is conservative; the direct test below decides.
-        slack = 1e-6
-        c0 = np.ceil(np.clip(lo - slack - 0.5, -1.0, size)).astype(np.int64)
-        c1 = np.floor(np.clip(hi + slack - 0.5, -1.0, size)).astype(np.int64)
-        c0 = np.maximum(c0, 0)
-        c1 = np.minimum(c1, size - 1)
-        ncols = np.maximum(c1 - c0 + 1, 0)
-        has = ncols > 0
-        if not has.any():
+        spans = _row_spans(setup, nrows, g0, g1, size)
+        if spans is None:
             continue
-        item_t, row, c0, ncols = item_t[has], row[has], c0[has], ncols[has]
-        ia1, ia2, id1, id2 = ia1[has], ia2[has], id1[has], id2[has]
-
         # Level 2: runs of items with at most ``limit`` candidate texels.
-        for s0, s1 in _chunks(ncols, limit):
-            k = ncols[s0:s1]
-            n = int(k.sum())
-            first = np.cumsum(k) - k
-            local = np.arange(n) - np.repeat(first, k)  # column offset within the item's span
-            col = np.repeat(c0[s0:s1], k) + local
-            del local
-            xc = col + 0.5
-            l1 = np.repeat(ia1[s0:s1], k) * xc
-            l1 += np.repeat(id1[s0:s1], k)
-            l2 = np.repeat(ia2[s0:s1], k) * xc
-            l2 += np.repeat(id2[s0:s1], k)
-            del xc
-            l0 = 1.0 - l1
-            l0 -= l2
-            inside = l0 >= -eps
-            inside &= l1 >= -eps
-            inside &= l2 >= -eps
-            sel = np.flatnonzero(inside)
-            del inside
-            lin = np.repeat(row[s0:s1] * size, k)[sel] + col[sel]
-            tri = np.repeat(ids[item_t[s0:s1]].astype(np.int32), k)[sel]
-            # Highest triangle index wins, whatever the order of evaluation.
-            np.maximum.at(tri_flat, lin, tri)
-            win = tri_flat[lin] == tri
-            if not win.all():
-                sel, lin = sel[win], lin[win]
-            bary_flat[lin, 0] = l0[sel]
-            bary_flat[lin, 1] = l1[sel]
-            bary_flat[lin, 2] = l2[sel]
+        for s0, s1 in _chunks(spans[3], limit):
+            _scatter_run(spans, s0, s1, setup[0], size, (tri_flat, bary_flat))
     return tri_flat, bary_flat
 
 
@@ -395,6 +418,53 @@ def rasterize(
 _NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 
 
+def _pad_inputs(image, coverage, iterations):
+    """:func:`pad_islands`' inputs checked: ``(H, W, C)`` image, ``(H, W)`` bool coverage and
+    whether the image was 2-D."""
+    img = np.asarray(image)
+    squeeze = img.ndim == 2
+    if squeeze:
+        img = img[:, :, None]
+    if img.ndim != 3:
+        raise ValueError(f"image must be (H, W) or (H, W, C), got shape {np.shape(image)}")
+    cov = np.asarray(coverage, dtype=bool)
+    h, w, nch = img.shape
+    if nch == 0:
+        raise ValueError(f"image has no channels, shape {img.shape}")
+    if cov.shape != (h, w):
+        raise ValueError(f"coverage shape {cov.shape} does not match image shape {img.shape}")
+    if iterations is not None and (int(iterations) != iterations or iterations < 0):
+        raise ValueError(f"iterations must be a non-negative integer or None, got {iterations!r}")
+    return img, cov, squeeze
+
+
+def _fill_ring(frontier, state, work, offsets):
+    """Fill the texels of ``frontier`` with the mean of their covered neighbours, in place.
+
+    ``state`` and ``work`` are :func:`pad_islands`' flat padded arrays, ``offsets`` the flat
+    neighbour offsets. Returns the next ring (sorted), already queued in ``state``.
+    """
+    nch = work.shape[1]
+    # Row gathers/scatters through np.take and a one-item-per-texel void view: ~3x faster than
+    # 2-D fancy indexing.
+    work_rows = work.view(np.dtype((np.void, 4 * nch))).reshape(-1)
+    total = np.zeros((len(frontier), nch), dtype=np.float32)
+    count = np.zeros(len(frontier), dtype=np.int32)
+    ring = []
+    for off in offsets:
+        lin = frontier + off
+        st = np.take(state, lin)
+        total += np.take(work, lin, axis=0)
+        count += st == 1
+        new = lin[st == 0]  # unique within one offset; queued at once, so never twice
+        state[new] = 3
+        ring.append(new)
+    total /= count[:, None]
+    work_rows[frontier] = total.view(work_rows.dtype).reshape(-1)
+    state[frontier] = 1
+    return np.sort(np.concatenate(ring), kind="stable")  # merges the 8 sorted runs
+
+
 def pad_islands(image, coverage, iterations: int | None = 8) -> np.ndarray:
     """Dilate UV islands outward so filtering across seams does not bleed in black.
 
@@ -419,21 +489,8 @@ def pad_islands(image, coverage, iterations: int | None = 8) -> np.ndarray:
         New float32 array of the same shape as ``image``; covered texels keep their values,
         texels out of reach keep theirs too.
     """
-    img = np.asarray(image)
-    squeeze = img.ndim == 2
-    if squeeze:
-        img = img[:, :, None]
-    if img.ndim != 3:
-        raise ValueError(f"image must be (H, W) or (H, W, C), got shape {np.shape(image)}")
-    cov = np.asarray(coverage, dtype=bool)
+    img, cov, squeeze = _pad_inputs(image, coverage, iterations)
     h, w, nch = img.shape
-    if nch == 0:
-        raise ValueError(f"image has no channels, shape {img.shape}")
-    if cov.shape != (h, w):
-        raise ValueError(f"coverage shape {cov.shape} does not match image shape {img.shape}")
-    if iterations is not None and (int(iterations) != iterations or iterations < 0):
-        raise ValueError(f"iterations must be a non-negative integer or None, got {iterations!r}")
-
     # Work on a copy with a one-texel border so neighbour offsets need no bounds checks.
     # state: 0 uncovered, 1 covered, 2 border (never filled), 3 queued (current/next ring).
     pw = w + 2
@@ -444,9 +501,6 @@ def pad_islands(image, coverage, iterations: int | None = 8) -> np.ndarray:
     work = np.zeros((h + 2, pw, nch), dtype=np.float32)
     np.copyto(work[1:-1, 1:-1], img, where=cov[:, :, None], casting="unsafe")
     work = work.reshape(-1, nch)
-    # Row gathers/scatters through np.take and a one-item-per-texel void view: ~3x faster than
-    # 2-D fancy indexing.
-    work_rows = work.view(np.dtype((np.void, 4 * nch))).reshape(-1)
     offsets = [dr * pw + dc for dr, dc in _NEIGHBOURS]
 
     # Initial frontier: uncovered texels with a covered 8-neighbour.
@@ -459,22 +513,8 @@ def pad_islands(image, coverage, iterations: int | None = 8) -> np.ndarray:
 
     done = 0
     while len(frontier) and (iterations is None or done < iterations):
-        total = np.zeros((len(frontier), nch), dtype=np.float32)
-        count = np.zeros(len(frontier), dtype=np.int32)
-        ring = []
-        for off in offsets:
-            lin = frontier + off
-            st = np.take(state, lin)
-            total += np.take(work, lin, axis=0)
-            count += st == 1
-            new = lin[st == 0]  # unique within one offset; queued at once, so never twice
-            state[new] = 3
-            ring.append(new)
-        total /= count[:, None]
-        work_rows[frontier] = total.view(work_rows.dtype).reshape(-1)
-        state[frontier] = 1
+        frontier = _fill_ring(frontier, state, work, offsets)
         done += 1
-        frontier = np.sort(np.concatenate(ring), kind="stable")  # merges the 8 sorted runs
 
     filled = (state.reshape(h + 2, pw)[1:-1, 1:-1] == 1) & ~cov
     out = img.astype(np.float32, copy=True)

@@ -141,18 +141,18 @@ class Ctx:
         }
 
     def clean(self, f):
-        from stages.clean import run_clean_textures
+        from stages.clean import CleanFiles, run_clean_textures
 
         outs = [self.out / "c" / "albedo.1001.exr", self.out / "c" / "displacement.1001.exr",
                 self.out / "c" / "preview.png"]  # fmt: skip
 
         def call():
-            run_clean_textures(
+            files = CleanFiles(
                 [f["albedo"]], [f["displacement"]], [f["coverage"]],
                 {1001: f["clean_albedo"]}, {1001: f["clean_displacement"]},
                 [f["coarse"]], [f["fine"]], [outs[0]], [outs[1]], preview_png=outs[2],
-                progress=lambda *_: None,
             )  # fmt: skip
+            run_clean_textures(files, progress=lambda *_: None)
 
         return call, outs
 

@@ -7,7 +7,10 @@ import pytest
 from scipy.spatial import cKDTree
 
 from stages.clean import (
+    CleanFiles,
+    CleanMasks,
     CleanParams,
+    FineMaskFiles,
     clean_textures,
     coarse_mask,
     fine_mask,
@@ -172,7 +175,7 @@ def _evaluate(coarse, data, expressions, params=None):
             kept = 1 - (sig & fine).sum() / max(sig.sum(), 1)
             assert kept >= 0.95, (t, e, kept)
             cl_a, _ = clean_textures(
-                x["raw_a"], x["raw_d"], None, d["clean_a"], d["clean_d"], c, fine
+                x["raw_a"], x["raw_d"], d["clean_a"], d["clean_d"], CleanMasks(c, fine)
             )
             raw_psnr = _psnr(x["raw_a"], x["true_a"], core)
             cl_psnr = _psnr(cl_a, x["true_a"], core)
@@ -183,7 +186,9 @@ def _evaluate(coarse, data, expressions, params=None):
             # identity-stable artefacts (the neutral's, composed onto the true expression):
             # the case the method is for
             stable = np.where(n["artefacts"][..., None], n["raw_a"], x["true_a"])
-            st_a, _ = clean_textures(stable, x["raw_d"], None, d["clean_a"], d["clean_d"], c, fine)
+            st_a, _ = clean_textures(
+                stable, x["raw_d"], d["clean_a"], d["clean_d"], CleanMasks(c, fine)
+            )
             st_raw, st_cl = _psnr(stable, x["true_a"], core), _psnr(st_a, x["true_a"], core)
             assert st_cl >= 35 and st_cl > st_raw, (t, e, st_raw, st_cl)
             rows.append((t, e, iou_n, _iou(fine, x["artefacts"], region), kept,
@@ -237,7 +242,13 @@ def test_blend_weights_and_coverage_hole(demo_data):
     cov = np.ones((SIZE, SIZE), bool)
     cov[100:130, 100:140] = False  # a hole the scan did not cover
     a, disp = clean_textures(
-        x["raw_a"], x["raw_d"], cov, d["clean_a"], d["clean_d"], c, fine, 2, fill="neutral"
+        x["raw_a"],
+        x["raw_d"],
+        d["clean_a"],
+        d["clean_d"],
+        CleanMasks(c, fine, cov),
+        2,
+        fill="neutral",
     )
     assert a.shape == (SIZE, SIZE, 3) and disp.shape == (SIZE, SIZE)
     replaced = fine | ~cov | (c == 0)
@@ -273,7 +284,7 @@ def test_transfer_fill_keeps_a_fold_under_an_artefact():
     expr_d = np.where(strand, raw_d, clean_d + fold).astype(np.float32)
     expr_a = np.where(strand[..., None], raw_a, clean_a * (1.0 + 2.0 * fold[..., None]))
     coarse = np.ones((S, S), np.float32)
-    args = (expr_a, expr_d, None, clean_a, clean_d, coarse, strand)
+    args = (expr_a, expr_d, clean_a, clean_d, CleanMasks(coarse, strand))
     a_t, d_t = clean_textures(*args, fill="transfer")
     a_n, d_n = clean_textures(*args, fill="neutral")
     inside = strand
@@ -350,23 +361,28 @@ def _run_all(model_path, clean_root, tmp, tiles, expr):
     tex = tmp / "textures"
     fine = {t: str(tmp / "masks" / "id" / f"fine.{t}.png") for t in tiles}
     stats = run_fine_mask(
-        [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
-        [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
-        {t: tex / "neutral" / f"albedo.{t}.exr" for t in tiles},
-        str(tex / "neutral" / "displacement.{tile}.exr"),
-        coarse, fine, params={"close_kernel": 3},
-        preview_png=tmp / "masks" / "id" / "fine_preview.png", **QUIET,
+        FineMaskFiles(
+            [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
+            [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
+            {t: tex / "neutral" / f"albedo.{t}.exr" for t in tiles},
+            str(tex / "neutral" / "displacement.{tile}.exr"),
+            coarse, fine, preview_png=tmp / "masks" / "id" / "fine_preview.png",
+        ),
+        {"close_kernel": 3}, **QUIET,
     )  # fmt: skip
     out = tmp / "textures_clean" / "id" / expr
     run_clean_textures(
-        [tex / expr / f"albedo.{t}.exr" for t in tiles],
-        [tex / expr / f"displacement.{t}.exr" for t in tiles],
-        [tex / expr / f"coverage.{t}.png" for t in tiles],
-        [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
-        [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
-        coarse, list(fine.values()),
-        str(out / "albedo.{tile}.exr"), [out / f"displacement.{t}.exr" for t in tiles],
-        preview_png=out / "preview.png", preview_size=64, **QUIET,
+        CleanFiles(
+            [tex / expr / f"albedo.{t}.exr" for t in tiles],
+            [tex / expr / f"displacement.{t}.exr" for t in tiles],
+            [tex / expr / f"coverage.{t}.png" for t in tiles],
+            [clean_root / "truth" / "neutral" / f"albedo.{t}.exr" for t in tiles],
+            [clean_root / "truth" / "neutral" / f"displacement.{t}.exr" for t in tiles],
+            coarse, list(fine.values()),
+            str(out / "albedo.{tile}.exr"), [out / f"displacement.{t}.exr" for t in tiles],
+            preview_png=out / "preview.png",
+        ),
+        preview_size=64, **QUIET,
     )  # fmt: skip
     return coarse, fine, stats, out
 
@@ -441,7 +457,8 @@ def test_bad_inputs_name_the_file(demo_data, tmp_path):
                     raw_displacement=[raw_d], coarse=[tmp_path / "coarse.1001.png"],
                     outputs=[tmp_path / "fine.1001.png"])  # fmt: skip
         args.update(kw)
-        run_fine_mask(**args, **QUIET)
+        params = args.pop("params", None)
+        run_fine_mask(FineMaskFiles(**args), params, **QUIET)
 
     with pytest.raises(InputError, match=r"small\.1001\.png: expected size 256x256"):
         fine(coarse=[tmp_path / "small.1001.png"])
@@ -462,17 +479,17 @@ def test_bad_inputs_name_the_file(demo_data, tmp_path):
     assert (tmp_path / "fine.1001.png").exists()
     # the cleaning step checks its inputs the same way
     with pytest.raises(InputError, match=r"grey\.1001\.exr: expected 3 channels"):
-        run_clean_textures(
+        run_clean_textures(CleanFiles(
             [tmp_path / "grey.1001.exr"], [raw_d], None, [clean_a], [clean_d],
             [tmp_path / "coarse.1001.png"], [tmp_path / "fine.1001.png"],
-            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"], **QUIET,
-        )  # fmt: skip
+            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"],
+        ), **QUIET)  # fmt: skip
     with pytest.raises(InputError, match=r"small\.1001\.png: expected size"):
-        run_clean_textures(
+        run_clean_textures(CleanFiles(
             [raw_a], [raw_d], [tmp_path / "small.1001.png"], [clean_a], [clean_d],
             [tmp_path / "coarse.1001.png"], [tmp_path / "fine.1001.png"],
-            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"], **QUIET,
-        )  # fmt: skip
+            [tmp_path / "o_a.1001.exr"], [tmp_path / "o_d.1001.exr"],
+        ), **QUIET)  # fmt: skip
     assert not (tmp_path / "o_a.1001.exr").exists()
 
 
@@ -502,7 +519,7 @@ def test_repair_tile_fills_only_the_marked_texels():
 def test_run_repair_neutral_edit_layer_and_override(tmp_path):
     import json
 
-    from stages.clean import run_repair_neutral
+    from stages.clean import NeutralRepairFiles, run_repair_neutral
 
     rng = np.random.default_rng(1)
     d = tmp_path / "baked"
@@ -517,7 +534,7 @@ def test_run_repair_neutral_edit_layer_and_override(tmp_path):
     args = ([d / "albedo.1001.exr"], [d / "displacement.1001.exr"], [d / "edit.1001.png"],
             [d / "coverage.1001.png"], [out / "albedo.1001.exr"], [out / "displacement.1001.exr"],
             out / "repair.json")  # fmt: skip
-    report = run_repair_neutral(*args, preview_png=out / "preview.png", **QUIET)
+    report = run_repair_neutral(NeutralRepairFiles(*args, preview_png=out / "preview.png"), **QUIET)
     assert report["source"] == "edit layer" and report["tiles"]["1001"]["repaired_texels"] == 4
     clean = read_image(out / "albedo.1001.exr")
     same = edit < 0.5
@@ -527,19 +544,19 @@ def test_run_repair_neutral_edit_layer_and_override(tmp_path):
     o = tmp_path / "override"
     write_image(o / "clean_albedo.1001.exr", np.full((32, 32, 3), 0.5, np.float32))
     write_image(o / "clean_displacement.1001.exr", np.zeros((32, 32, 1), np.float32))
-    report = run_repair_neutral(
+    report = run_repair_neutral(NeutralRepairFiles(
         *args, override_albedo=[o / "clean_albedo.1001.exr"],
-        override_displacement=[o / "clean_displacement.1001.exr"], **QUIET,
-    )  # fmt: skip
+        override_displacement=[o / "clean_displacement.1001.exr"],
+    ), **QUIET)  # fmt: skip
     assert report["source"] == "override"
     np.testing.assert_allclose(read_image(out / "albedo.1001.exr"), 0.5, atol=1e-3)
     # an override of another size names the file
     write_image(o / "clean_albedo.1001.exr", np.full((16, 16, 3), 0.5, np.float32))
     with pytest.raises(InputError, match=r"clean_albedo\.1001\.exr.*16x16"):
-        run_repair_neutral(
+        run_repair_neutral(NeutralRepairFiles(
             *args, override_albedo=[o / "clean_albedo.1001.exr"],
-            override_displacement=[o / "clean_displacement.1001.exr"], **QUIET,
-        )  # fmt: skip
+            override_displacement=[o / "clean_displacement.1001.exr"],
+        ), **QUIET)  # fmt: skip
 
 
 # ---------------------------------------------------------------- automatic artefact mask
@@ -568,7 +585,7 @@ def test_auto_mask_finds_the_simulated_artefacts(demo_data):
 def test_run_repair_neutral_automatic_when_nothing_is_marked(demo_data, tmp_path):
     import json
 
-    from stages.clean import run_repair_neutral
+    from stages.clean import NeutralRepairFiles, run_repair_neutral
 
     model, _, ids = demo_data
     root, data = ids[1]
@@ -581,7 +598,7 @@ def test_run_repair_neutral_automatic_when_nothing_is_marked(demo_data, tmp_path
     write_image(cov, np.ones((SIZE, SIZE), np.float32))
     args = ([tr / f"raw_albedo.{t}.exr"], [tr / f"raw_displacement.{t}.exr"], [blank], [cov],
             [out / f"albedo.{t}.exr"], [out / f"displacement.{t}.exr"], out / "repair.json")  # fmt: skip
-    report = run_repair_neutral(*args, auto_mask={}, model=model, **QUIET)
+    report = run_repair_neutral(NeutralRepairFiles(*args), auto_mask={}, model=model, **QUIET)
     assert report["source"] == "automatic"
     art = data[t]["neutral"]["artefacts"]
     repaired = read_image(out / f"albedo.{t}.exr")
@@ -592,5 +609,5 @@ def test_run_repair_neutral_automatic_when_nothing_is_marked(demo_data, tmp_path
     assert err_rep < 0.35 * err_raw, (err_raw, err_rep)
     assert json.loads((out / "repair.json").read_text())["source"] == "automatic"
     # switched off: used unrepaired
-    report = run_repair_neutral(*args, auto_mask=None, **QUIET)
+    report = run_repair_neutral(NeutralRepairFiles(*args), auto_mask=None, **QUIET)
     assert report["source"] == "none" and report["tiles"][str(t)]["repaired_texels"] == 0

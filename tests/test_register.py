@@ -30,7 +30,7 @@ from stages.register import (
     run_register,
     umeyama,
 )
-from stages.register.fit import measured_vertices, solve_bounded
+from stages.register.fit import AtlasMesh, measured_vertices, solve_bounded
 from stages.simulate.scan import subdivide
 from stages.tension import tension
 from stages.uvraster import barycentric_lookup, pad_islands, rasterize, texel_centres
@@ -497,14 +497,14 @@ def test_measured_vertices():
     size = 64
     x = (np.arange(size) + 0.5) / size
     image = np.tile(0.01 * x, (size, 1)).astype(np.float32)  # height 0.01 u
-    out = measured_vertices(verts, tris, normals, uvs, tris, image, 2.0)
+    out = measured_vertices(AtlasMesh(verts, tris, uvs, tris), normals, image, 2.0)
     np.testing.assert_allclose(out[:, :2], verts[:, :2])
     np.testing.assert_allclose(out[:, 2], 2.0 * 0.01 * verts[:, 0], atol=1e-6)
     # a seam: the first triangle's corners use UVs shifted by +0.05 in u
     uvs2 = np.concatenate([uvs, uvs[tris[0]] + [0.05, 0.0]])
     uv_tris = tris.copy()
     uv_tris[0] = len(uvs) + np.arange(3)
-    out2 = measured_vertices(verts, tris, normals, uvs2, uv_tris, image, 1.0)
+    out2 = measured_vertices(AtlasMesh(verts, tris, uvs2, uv_tris), normals, image, 1.0)
     corner = tris[0, 0]
     uses = np.count_nonzero(tris == corner)
     expect = 0.01 * (verts[corner, 0] + 0.05 / uses)
@@ -516,7 +516,7 @@ def test_measured_vertices():
     ignore[30:34, 30:34] = 1.0
     for sigma in (0.0, 2.0):
         out3 = measured_vertices(
-            verts, tris, normals, uvs, tris, spiky, 1.0, sigma=sigma, ignore=ignore
+            AtlasMesh(verts, tris, uvs, tris), normals, spiky, 1.0, sigma=sigma, ignore=ignore
         )
         np.testing.assert_allclose(out3[:, 2], 0.01 * verts[:, 0], atol=2e-4)
 

@@ -20,7 +20,11 @@ from __future__ import annotations
 from stages.lazy import lazy_exports
 
 _EXPORTS = {
+    "CleanFiles": ".run",
+    "CleanMasks": ".core",
     "CleanParams": ".params",
+    "FineMaskFiles": ".run",
+    "NeutralRepairFiles": ".repair",
     "clean_textures": ".core",
     "coarse_mask": ".core",
     "feather_centred": ".core",

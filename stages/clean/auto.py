@@ -37,7 +37,7 @@ import numpy as np
 
 from stages.schema import defaults, from_mapping
 
-from .core import _albedo_levels
+from .core import _albedo_levels, coarse_mask
 
 __all__ = ["AutoMaskParams", "auto_artefact_region", "keep_mask"]
 
@@ -79,8 +79,6 @@ class AutoMaskParams:
 
 def keep_mask(model, size: int, params: AutoMaskParams) -> dict:
     """``{tile: (size, size) bool}``: the model's ``keep_regions`` in UV, grown by the margin."""
-    from .core import coarse_mask
-
     if not params.keep_regions:
         return {int(t): np.zeros((size, size), bool) for t in model.skin_tiles}
     tiles = coarse_mask(model, size, feather_px=0, regions=list(params.keep_regions))

@@ -8,6 +8,7 @@ displacement in model units, ``(S, S)`` or ``(S, S, 1)``), row 0 the top (see
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -20,6 +21,7 @@ from stages.imageio import linear_to_srgb
 from .params import CleanParams
 
 __all__ = [
+    "CleanMasks",
     "coarse_mask",
     "fine_mask",
     "clean_textures",
@@ -369,15 +371,31 @@ def keep_weight(
     return w.astype(np.float32)
 
 
+@dataclass(frozen=True)
+class CleanMasks:
+    """The masks one expression's textures are cleaned with (:func:`clean_textures`).
+
+    Attributes
+    ----------
+    coarse : (S, S) float in [0, 1]
+    fine : (S, S) bool
+    coverage : (S, S) bool or None
+        Texels the expression scan covered (None = all).
+    """
+
+    coarse: np.ndarray
+    fine: np.ndarray
+    coverage: np.ndarray | None = None
+
+
 def clean_textures(
     expr_albedo: np.ndarray,
     expr_displacement: np.ndarray,
-    coverage: np.ndarray | None,
     clean_albedo: np.ndarray,
     clean_displacement: np.ndarray,
-    coarse: np.ndarray,
-    fine: np.ndarray,
+    masks: CleanMasks,
     feather_px: float = 2.0,
+    *,
     weight: np.ndarray | None = None,
     fill: str = "transfer",
 ):
@@ -395,10 +413,8 @@ def clean_textures(
     ----------
     expr_albedo, clean_albedo : (S, S, 3) float
     expr_displacement, clean_displacement : (S, S) or (S, S, 1) float
-    coverage : (S, S) bool or None
-        Texels the expression scan covered (None = all).
-    coarse : (S, S) float in [0, 1]
-    fine : (S, S) bool
+    masks : CleanMasks
+        Coarse mask, fine mask and the scan's coverage.
     feather_px : float
     weight : (S, S) float32, optional
         :func:`keep_weight` of these masks (with ``fine=None`` for the ``transfer`` fill), when
@@ -412,6 +428,7 @@ def clean_textures(
     """
     if fill not in ("transfer", "neutral"):
         raise ValueError(f"clean_textures: fill must be 'transfer' or 'neutral', got {fill!r}")
+    coarse, fine, coverage = masks.coarse, masks.fine, masks.coverage
     ed, cd = _squeeze(expr_displacement), _squeeze(clean_displacement)
     shapes = {expr_albedo.shape[:2], clean_albedo.shape[:2], ed.shape, cd.shape, coarse.shape}
     shapes.add(np.shape(fine))

@@ -28,10 +28,12 @@ fill keeps no trace of the artefact).
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 
 from stages.errors import InputError
+from stages.facemodel import FaceModel, load
 from stages.imageio import BackgroundWriter, image_info, read_image, write_preview_png
 from stages.io import write_text
 
@@ -39,7 +41,13 @@ from .auto import AutoMaskParams, auto_artefact_region, keep_mask
 from .core import inpaint_region
 from .run import _overlay, _small, read_mask, tile_paths
 
-__all__ = ["edit_region", "repair_tile", "run_repair_neutral", "EDIT_THRESHOLD"]
+__all__ = [
+    "edit_region",
+    "repair_tile",
+    "run_repair_neutral",
+    "NeutralRepairFiles",
+    "EDIT_THRESHOLD",
+]
 
 #: A baked texel is marked for repair when its edit-layer value is at least this (bilinear
 #: baking of a binary layer: 0.5 is the half-texel border).
@@ -96,23 +104,92 @@ def _automatic(auto_mask, model, edit: dict, size: int) -> tuple:
     auto = AutoMaskParams.from_dict(auto_mask)
     if model is None:
         return auto, {}
-    from stages.facemodel import FaceModel, load
-
     return auto, keep_mask(model if isinstance(model, FaceModel) else load(model), size, auto)
 
 
+@dataclass(frozen=True)
+class NeutralRepairFiles:
+    """The files of :func:`run_repair_neutral`; every per-tile one is a tile -> path spec.
+
+    Attributes
+    ----------
+    albedo, displacement, edit, coverage
+        The baked neutral: ``results/textures/<id>/neutral/{albedo,displacement}.<tile>.exr``,
+        ``edit.<tile>.png`` and ``coverage.<tile>.png``.
+    out_albedo, out_displacement
+        ``results/textures_clean/<id>/neutral/{albedo,displacement}.<tile>.exr``.
+    out_report : path
+        JSON: the source (``edit layer``, ``override``, ``automatic`` or ``none``) and repaired
+        texels per tile.
+    preview_png : path, optional
+        Rows per tile: baked | repaired region in red | clean.
+    override_albedo, override_displacement : optional
+        An artist-clean neutral supplied with the library; used instead of the repair.
+    """
+
+    albedo: object
+    displacement: object
+    edit: object
+    coverage: object
+    out_albedo: object
+    out_displacement: object
+    out_report: object
+    preview_png: object = None
+    override_albedo: object = None
+    override_displacement: object = None
+
+
+def _neutral_paths(files: NeutralRepairFiles) -> dict:
+    """Every per-tile spec of ``files`` resolved (``tile -> path``), the overrides None when
+    there are none."""
+    ba = tile_paths(files.albedo, "baked neutral albedo")
+    tiles = list(ba)
+    if (files.override_albedo is None) != (files.override_displacement is None):
+        raise InputError("a clean neutral override needs both clean_albedo and clean_displacement")
+    paths = {
+        "ba": ba,
+        "bd": tile_paths(files.displacement, "baked neutral displacement", tiles),
+        "ed": tile_paths(files.edit, "baked edit layer", tiles),
+        "cv": tile_paths(files.coverage, "neutral coverage", tiles),
+        "oa": tile_paths(files.out_albedo, "clean neutral albedo outputs", tiles),
+        "od": tile_paths(files.out_displacement, "clean neutral displacement outputs", tiles),
+        "over_a": None,
+        "over_d": None,
+    }
+    if files.override_albedo is not None:
+        paths["over_a"] = tile_paths(files.override_albedo, "clean albedo override", tiles)
+        paths["over_d"] = tile_paths(
+            files.override_displacement, "clean displacement override", tiles
+        )
+    return paths
+
+
+def _repair_one(paths: dict, t: int, size: int, auto, keep: dict, report: dict) -> tuple:
+    """One tile's baked and clean textures and repaired region; sets ``report["source"]``."""
+    raw_a = read_image(paths["ba"][t], channels=3, size=size)
+    raw_d = read_image(paths["bd"][t], channels=1, size=size)[..., 0]
+    if paths["over_a"] is not None:
+        # the baked neutral's size and channels; read_image names the file otherwise
+        clean_a = read_image(paths["over_a"][t], channels=3, size=size)
+        clean_d = read_image(paths["over_d"][t], channels=1, size=size)[..., 0]
+        region = np.zeros((size, size), bool)
+        report["source"] = "override"
+    elif auto is not None:
+        cov = read_mask(paths["cv"][t], size) > 0.5
+        region = auto_artefact_region(raw_a, raw_d, cov, auto, keep.get(int(t)))
+        clean_a, clean_d = repair_tile(raw_a, raw_d, region)
+        report["source"] = "automatic"
+    else:
+        cov = read_mask(paths["cv"][t], size) > 0.5
+        region = edit_region(read_mask(paths["ed"][t], size), cov)
+        clean_a, clean_d = repair_tile(raw_a, raw_d, region)
+        report["source"] = "edit layer" if region.any() or report["source"] else "none"
+    return raw_a, clean_a, clean_d, region
+
+
 def run_repair_neutral(
-    albedo,
-    displacement,
-    edit,
-    coverage,
-    out_albedo,
-    out_displacement,
-    out_report,
+    files: NeutralRepairFiles,
     *,
-    preview_png=None,
-    override_albedo=None,
-    override_displacement=None,
     preview_size: int = 512,
     auto_mask: dict | None = None,
     model=None,
@@ -122,18 +199,7 @@ def run_repair_neutral(
 
     Parameters
     ----------
-    albedo, displacement, edit, coverage : tile -> path spec
-        The baked neutral: ``results/textures/<id>/neutral/{albedo,displacement}.<tile>.exr``,
-        ``edit.<tile>.png`` and ``coverage.<tile>.png``.
-    out_albedo, out_displacement : tile -> path spec
-        ``results/textures_clean/<id>/neutral/{albedo,displacement}.<tile>.exr``.
-    out_report : path
-        JSON: the source (``edit layer``, ``override``, ``automatic`` or ``none``) and repaired
-        texels per tile.
-    preview_png : path, optional
-        Rows per tile: baked | repaired region in red | clean.
-    override_albedo, override_displacement : tile -> path spec, optional
-        An artist-clean neutral supplied with the library; used instead of the repair.
+    files : NeutralRepairFiles
     preview_size : int
     auto_mask : dict, optional
         :class:`~stages.clean.auto.AutoMaskParams` keys: when the edit layer marks nothing in
@@ -148,43 +214,17 @@ def run_repair_neutral(
     dict
         The report.
     """
-    ba = tile_paths(albedo, "baked neutral albedo")
-    tiles = list(ba)
-    bd = tile_paths(displacement, "baked neutral displacement", tiles)
-    ed = tile_paths(edit, "baked edit layer", tiles)
-    cv = tile_paths(coverage, "neutral coverage", tiles)
-    oa = tile_paths(out_albedo, "clean neutral albedo outputs", tiles)
-    od = tile_paths(out_displacement, "clean neutral displacement outputs", tiles)
-    if (override_albedo is None) != (override_displacement is None):
-        raise InputError("a clean neutral override needs both clean_albedo and clean_displacement")
-    over_a = over_d = None
-    if override_albedo is not None:
-        over_a = tile_paths(override_albedo, "clean albedo override", tiles)
-        over_d = tile_paths(override_displacement, "clean displacement override", tiles)
-    size = image_info(ba[tiles[0]])[0]
+    paths = _neutral_paths(files)
+    tiles = list(paths["ba"])
+    oa, od = paths["oa"], paths["od"]
+    size = image_info(paths["ba"][tiles[0]])[0]
     report = {"source": None, "tiles": {}}
-    auto, keep = (None, {}) if over_a is not None else _automatic(auto_mask, model, ed, size)
+    over = paths["over_a"] is not None
+    auto, keep = (None, {}) if over else _automatic(auto_mask, model, paths["ed"], size)
     rows = []
     with BackgroundWriter(pending=1) as writer:
         for t in tiles:
-            raw_a = read_image(ba[t], channels=3, size=size)
-            raw_d = read_image(bd[t], channels=1, size=size)[..., 0]
-            if over_a is not None:
-                # the baked neutral's size and channels; read_image names the file otherwise
-                clean_a = read_image(over_a[t], channels=3, size=size)
-                clean_d = read_image(over_d[t], channels=1, size=size)[..., 0]
-                region = np.zeros((size, size), bool)
-                report["source"] = "override"
-            elif auto is not None:
-                cov = read_mask(cv[t], size) > 0.5
-                region = auto_artefact_region(raw_a, raw_d, cov, auto, keep.get(int(t)))
-                clean_a, clean_d = repair_tile(raw_a, raw_d, region)
-                report["source"] = "automatic"
-            else:
-                cov = read_mask(cv[t], size) > 0.5
-                region = edit_region(read_mask(ed[t], size), cov)
-                clean_a, clean_d = repair_tile(raw_a, raw_d, region)
-                report["source"] = "edit layer" if region.any() or report["source"] else "none"
+            raw_a, clean_a, clean_d, region = _repair_one(paths, t, size, auto, keep, report)
             changed = int(region.sum())
             report["tiles"][str(t)] = {"repaired_texels": changed}
             writer.write(oa[t], clean_a)
@@ -193,7 +233,7 @@ def run_repair_neutral(
                 f"clean neutral tile {t}: {report['source']}, {changed} texels repaired "
                 f"({changed / float(size * size):.3%} of the tile) -> {oa[t]}, {od[t]}"
             )
-            if preview_png is not None:
+            if files.preview_png is not None:
                 s = preview_size
                 raw_s = _small(raw_a, s)
                 rows.append(
@@ -202,14 +242,14 @@ def run_repair_neutral(
                          _small(clean_a, s)], 1,
                     )
                 )  # fmt: skip
-            del raw_a, raw_d, clean_a, clean_d
+            del raw_a, clean_a, clean_d
     if report["source"] == "none":
         progress(
             "clean neutral: no edit layer marks, no clean_albedo/clean_displacement override and "
             "clean.auto_mask off; the baked neutral is used unrepaired (the fine mask will be "
             "empty)"
         )
-    if preview_png is not None:
-        write_preview_png(preview_png, np.concatenate(rows, 0))
-    write_text(out_report, json.dumps(report, indent=2, sort_keys=True) + "\n")
+    if files.preview_png is not None:
+        write_preview_png(files.preview_png, np.concatenate(rows, 0))
+    write_text(files.out_report, json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report

@@ -24,14 +24,16 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from stages.errors import InputError
+from stages.facemodel import load
 from stages.imageio import BackgroundWriter, image_info, read_image, write_image, write_preview_png
 
-from .core import clean_textures, coarse_mask, fine_mask, keep_weight
+from .core import CleanMasks, clean_textures, coarse_mask, fine_mask, keep_weight
 from .params import CleanParams
 
 __all__ = [
@@ -40,6 +42,8 @@ __all__ = [
     "run_coarse_mask",
     "run_fine_mask",
     "run_clean_textures",
+    "FineMaskFiles",
+    "CleanFiles",
 ]
 
 _TILE_RE = re.compile(r"\.(1\d{3})\.[A-Za-z0-9]+$")
@@ -181,8 +185,6 @@ def run_coarse_mask(
     dict of int -> str
         The written paths.
     """
-    from stages.facemodel import load
-
     model = load(model_path)
     tiles = [int(t) for t in model.skin_tiles]
     outs = tile_paths(outputs, "coarse mask outputs", tiles)
@@ -202,36 +204,45 @@ def run_coarse_mask(
     return outs
 
 
+@dataclass(frozen=True)
+class FineMaskFiles:
+    """The files of :func:`run_fine_mask`; every per-tile one is a tile -> path spec.
+
+    Attributes
+    ----------
+    clean_albedo, clean_displacement
+        Artist-clean neutral textures (model UV): ``<scans>/<id>/neutral/clean_*.<tile>.exr``.
+    raw_albedo, raw_displacement
+        The raw neutral baked into model UV: ``results/textures/<id>/neutral/*.<tile>.exr``.
+    coarse
+        Coarse masks.
+    outputs
+        Fine-mask PNGs (0 / 255).
+    preview_png : path, optional
+        Tiles stacked vertically, each row: clean | raw | raw with the mask in red.
+    coverage : optional
+        The raw neutral's coverage PNGs; uncovered texels are never flagged.
+    """
+
+    clean_albedo: object
+    clean_displacement: object
+    raw_albedo: object
+    raw_displacement: object
+    coarse: object
+    outputs: object
+    preview_png: object = None
+    coverage: object = None
+
+
 def run_fine_mask(
-    clean_albedo,
-    clean_displacement,
-    raw_albedo,
-    raw_displacement,
-    coarse,
-    outputs,
-    params=None,
-    preview_png=None,
-    coverage=None,
-    preview_size: int = 512,
-    progress=print,
+    files: FineMaskFiles, params=None, *, preview_size: int = 512, progress=print
 ) -> dict:
     """Write an identity's fine mask per tile (``results/masks/{identity}/fine.<tile>.png``).
 
     Parameters
     ----------
-    clean_albedo, clean_displacement : tile -> path spec
-        Artist-clean neutral textures (model UV): ``<scans>/<id>/neutral/clean_*.<tile>.exr``.
-    raw_albedo, raw_displacement : tile -> path spec
-        The raw neutral baked into model UV: ``results/textures/<id>/neutral/*.<tile>.exr``.
-    coarse : tile -> path spec
-        Coarse masks.
-    outputs : tile -> path spec
-        Fine-mask PNGs (0 / 255).
+    files : FineMaskFiles
     params : CleanParams or dict, optional
-    preview_png : path, optional
-        Tiles stacked vertically, each row: clean | raw | raw with the mask in red.
-    coverage : tile -> path spec, optional
-        The raw neutral's coverage PNGs; uncovered texels are never flagged.
     preview_size : int
     progress : callable
 
@@ -241,14 +252,14 @@ def run_fine_mask(
         Per tile: flagged texels and fraction of the coarse region.
     """
     p = CleanParams.from_dict(params)
-    ca = tile_paths(clean_albedo, "clean albedo")
+    ca = tile_paths(files.clean_albedo, "clean albedo")
     tiles = list(ca)
-    cd = tile_paths(clean_displacement, "clean displacement", tiles)
-    ra = tile_paths(raw_albedo, "raw albedo", tiles)
-    rd = tile_paths(raw_displacement, "raw displacement", tiles)
-    co = tile_paths(coarse, "coarse mask", tiles)
-    cv = None if coverage is None else tile_paths(coverage, "coverage", tiles)
-    outs = tile_paths(outputs, "fine mask outputs", tiles)
+    cd = tile_paths(files.clean_displacement, "clean displacement", tiles)
+    ra = tile_paths(files.raw_albedo, "raw albedo", tiles)
+    rd = tile_paths(files.raw_displacement, "raw displacement", tiles)
+    co = tile_paths(files.coarse, "coarse mask", tiles)
+    cv = None if files.coverage is None else tile_paths(files.coverage, "coverage", tiles)
+    outs = tile_paths(files.outputs, "fine mask outputs", tiles)
     size = _image_size(ca[tiles[0]])
     stats, rows = {}, []
     for t in tiles:
@@ -266,7 +277,7 @@ def run_fine_mask(
             f"fine mask tile {t}: {stats[t]['texels']} texels "
             f"({stats[t]['fraction_of_coarse']:.2%} of the coarse region) -> {outs[t]}"
         )
-        if preview_png is not None:
+        if files.preview_png is not None:
             s = preview_size
             raw_s = _small(raw_a, s)
             rows.append(
@@ -275,43 +286,71 @@ def run_fine_mask(
                 )
             )
         del clean_a, raw_a, clean_d, raw_d
-    if preview_png is not None:
-        write_preview_png(preview_png, np.concatenate(rows, 0))
+    if files.preview_png is not None:
+        write_preview_png(files.preview_png, np.concatenate(rows, 0))
     return {"params": p.as_dict(), "tiles": stats}
 
 
+@dataclass(frozen=True)
+class CleanFiles:
+    """The files of :func:`run_clean_textures`; every per-tile one is a tile -> path spec.
+
+    Attributes
+    ----------
+    albedo, displacement
+        The expression's baked textures ``results/textures/<id>/<expr>/*.<tile>.exr``.
+    coverage
+        Its ``coverage.<tile>.png`` (1 = covered); None = fully covered.
+    clean_albedo, clean_displacement
+        The identity's clean neutral textures.
+    coarse, fine
+        Coarse masks and the identity's fine masks.
+    out_albedo, out_displacement
+        ``results/textures_clean/<id>/<expr>/{albedo,displacement}.<tile>.exr`` (half).
+    preview_png : path, optional
+        Tiles stacked vertically, each row: raw | mask | cleaned, as the paper's cleanup
+        figure (mask: white = expression kept, black = clean neutral, fine mask in red).
+    """
+
+    albedo: object
+    displacement: object
+    coverage: object
+    clean_albedo: object
+    clean_displacement: object
+    coarse: object
+    fine: object
+    out_albedo: object
+    out_displacement: object
+    preview_png: object = None
+
+
+def _clean_tile(paths: dict, t: int, size: int, p: CleanParams) -> tuple:
+    """Read one tile's inputs and clean them: ``(albedo, displacement, weight, fine, coverage,
+    raw albedo)``."""
+    expr_a = _read_albedo(paths["ea"][t], size)
+    expr_d = _read_displacement(paths["ed"][t], size)
+    clean_a = _read_albedo(paths["ca"][t], size)
+    clean_d = _read_displacement(paths["cd"][t], size)
+    coarse_m = read_mask(paths["co"][t], size)
+    fine_m = read_mask(paths["fi"][t], size) > 0.5
+    cv = paths["cv"]
+    cov = None if cv is None else read_mask(cv[t], size) > 0.5
+    w = keep_weight(coarse_m, fine_m if p.fill == "neutral" else None, cov, p.feather_px)
+    masks = CleanMasks(coarse_m, fine_m, cov)
+    out_a, out_d = clean_textures(
+        expr_a, expr_d, clean_a, clean_d, masks, p.feather_px, weight=w, fill=p.fill
+    )
+    return out_a, out_d, w, fine_m, cov, expr_a
+
+
 def run_clean_textures(
-    albedo,
-    displacement,
-    coverage,
-    clean_albedo,
-    clean_displacement,
-    coarse,
-    fine,
-    out_albedo,
-    out_displacement,
-    preview_png=None,
-    params=None,
-    preview_size: int = 512,
-    progress=print,
+    files: CleanFiles, params=None, *, preview_size: int = 512, progress=print
 ) -> dict:
     """Clean one expression scan of one identity, per tile.
 
     Parameters
     ----------
-    albedo, displacement : tile -> path spec
-        The expression's baked textures ``results/textures/<id>/<expr>/*.<tile>.exr``.
-    coverage : tile -> path spec or None
-        Its ``coverage.<tile>.png`` (1 = covered); None = fully covered.
-    clean_albedo, clean_displacement : tile -> path spec
-        The identity's clean neutral textures.
-    coarse, fine : tile -> path spec
-        Coarse masks and the identity's fine masks.
-    out_albedo, out_displacement : tile -> path spec
-        ``results/textures_clean/<id>/<expr>/{albedo,displacement}.<tile>.exr`` (half).
-    preview_png : path, optional
-        Tiles stacked vertically, each row: raw | mask | cleaned, as the paper's cleanup
-        figure (mask: white = expression kept, black = clean neutral, fine mask in red).
+    files : CleanFiles
     params : CleanParams or dict, optional
         Only ``feather_px`` and ``fill`` are used here.
     preview_size : int
@@ -323,34 +362,26 @@ def run_clean_textures(
         Per tile: fraction of texels taken from the clean neutral.
     """
     p = CleanParams.from_dict(params)
-    ea = tile_paths(albedo, "expression albedo")
+    ea = tile_paths(files.albedo, "expression albedo")
     tiles = list(ea)
-    ed = tile_paths(displacement, "expression displacement", tiles)
-    cv = None if coverage is None else tile_paths(coverage, "coverage", tiles)
-    ca = tile_paths(clean_albedo, "clean albedo", tiles)
-    cd = tile_paths(clean_displacement, "clean displacement", tiles)
-    co = tile_paths(coarse, "coarse mask", tiles)
-    fi = tile_paths(fine, "fine mask", tiles)
-    oa = tile_paths(out_albedo, "cleaned albedo outputs", tiles)
-    od = tile_paths(out_displacement, "cleaned displacement outputs", tiles)
+    paths = {
+        "ea": ea,
+        "ed": tile_paths(files.displacement, "expression displacement", tiles),
+        "cv": None if files.coverage is None else tile_paths(files.coverage, "coverage", tiles),
+        "ca": tile_paths(files.clean_albedo, "clean albedo", tiles),
+        "cd": tile_paths(files.clean_displacement, "clean displacement", tiles),
+        "co": tile_paths(files.coarse, "coarse mask", tiles),
+        "fi": tile_paths(files.fine, "fine mask", tiles),
+    }
+    oa = tile_paths(files.out_albedo, "cleaned albedo outputs", tiles)
+    od = tile_paths(files.out_displacement, "cleaned displacement outputs", tiles)
     size = _image_size(ea[tiles[0]])
     stats, rows = {}, []
     with BackgroundWriter(pending=1) as writer:  # encoding overlaps the next tile's work
         for t in tiles:
-            expr_a = _read_albedo(ea[t], size)
-            expr_d = _read_displacement(ed[t], size)
-            clean_a = _read_albedo(ca[t], size)
-            clean_d = _read_displacement(cd[t], size)
-            coarse_m = read_mask(co[t], size)
-            fine_m = read_mask(fi[t], size) > 0.5
-            cov = None if cv is None else read_mask(cv[t], size) > 0.5
-            w = keep_weight(coarse_m, fine_m if p.fill == "neutral" else None, cov, p.feather_px)
-            raw_small = None if preview_png is None else _small(expr_a, preview_size)
-            out_a, out_d = clean_textures(
-                expr_a, expr_d, cov, clean_a, clean_d, coarse_m, fine_m, p.feather_px,
-                weight=w, fill=p.fill,
-            )  # fmt: skip
-            del expr_a, expr_d, clean_a, clean_d  # before the writes queue: bounded memory
+            out_a, out_d, w, fine_m, cov, expr_a = _clean_tile(paths, t, size, p)
+            raw_small = None if files.preview_png is None else _small(expr_a, preview_size)
+            del expr_a  # before the writes queue: bounded memory
             writer.write(oa[t], out_a)
             writer.write(od[t], out_d)
             stats[t] = {
@@ -363,12 +394,12 @@ def run_clean_textures(
                 f"{stats[t]['fine_texels']} fine-mask texels, "
                 f"{stats[t]['uncovered_texels']} uncovered -> {oa[t]}, {od[t]}"
             )
-            if preview_png is not None:
+            if files.preview_png is not None:
                 s = preview_size
                 panel = np.repeat(_small(w, s)[..., :1], 3, axis=2)
                 panel = _overlay(panel, _small(fine_m.astype(np.float32), s)[..., 0])
                 rows.append(np.concatenate([raw_small, panel, _small(out_a, s)], 1))
             del out_a, out_d, w
-    if preview_png is not None:
-        write_preview_png(preview_png, np.concatenate(rows, 0))
+    if files.preview_png is not None:
+        write_preview_png(files.preview_png, np.concatenate(rows, 0))
     return {"params": p.as_dict(), "tiles": stats}

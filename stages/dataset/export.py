@@ -32,6 +32,8 @@ from stages.dataset.shards import (
     read_truth,
 )
 from stages.errors import InputError
+from stages.imageio import read_image, write_image
+from stages.io import write_text
 from stages.landmarks import IBUG_GROUPS
 
 #: Groups drawn as closed loops in the skeleton.
@@ -141,9 +143,6 @@ def export_facesynthetics(folders, out_dir, *, variant: str | None = None, progr
         :func:`~stages.dataset.shards.read_sample`; a destination that is neither new, empty
         nor an earlier export.
     """
-    from stages.imageio import read_image, write_image
-    from stages.io import write_text
-
     out_dir = Path(out_dir)
     shards = find_shards(folders, variant)
     classes, luts = class_table(shards)
@@ -151,36 +150,9 @@ def export_facesynthetics(folders, out_dir, *, variant: str | None = None, progr
     images, annotations = [], []
     try:
         for i, (s, shard, k) in enumerate(iter_images(shards)):
-            stem = f"{i:06d}"
-            png = shard.path(k, "image")
-            for kind in ("image", "landmarks", "segmentation"):
-                if not shard.path(k, kind).is_file():
-                    raise InputError("render shard file is missing", shard.path(k, kind))
-            height, width = read_image(png).shape[:2]
-            truth = read_truth(shard.path(k, "landmarks"))
-            seg = read_segmentation(shard.path(k, "segmentation"), shard.classes, luts[s])
-            if seg.shape != (height, width):
-                raise InputError(
-                    f"size {seg.shape} differs from the image's {(height, width)}",
-                    shard.path(k, "segmentation"),
-                )
-            shutil.copyfile(png, tmp / f"{stem}.png")
-            write_text(os.fspath(tmp / f"{stem}_ldmks.txt"), ldmks_text(truth["landmarks"]))
-            write_image(tmp / f"{stem}_seg.png", seg.astype(np.float64) / 255.0)
-            images.append(
-                {
-                    "id": i,
-                    "file_name": f"{stem}.png",
-                    "width": int(width),
-                    "height": int(height),
-                    "shard": os.fspath(shard.folder),
-                    "source_image": str(shard.rows[k]["image"]),
-                    "variant": shard.variant,
-                }
-            )
-            annotations.append(
-                _annotation(i, truth["landmarks"], truth["visibility"], width, height)
-            )
+            image, annotation = _export_image(tmp, i, shard, k, luts[s])
+            images.append(image)
+            annotations.append(annotation)
             if progress is not None and k == len(shard) - 1:
                 progress(f"export: {shard.folder}: {len(shard)} images")
         write_text(
@@ -198,16 +170,53 @@ def export_facesynthetics(folders, out_dir, *, variant: str | None = None, progr
             "categories": [coco_category()],
         }
         write_text(os.fspath(tmp / "annotations.json"), json.dumps(coco))
-        old = None
-        if out_dir.exists():
-            old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
-            os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        _replace_folder(tmp, out_dir)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {"dir": os.fspath(out_dir), "images": len(images), "classes": classes}
+
+
+def _export_image(tmp: Path, i: int, shard, k: int, lut) -> tuple[dict, dict]:
+    """Write image ``k`` of ``shard`` as export number ``i`` into ``tmp``: its COCO image and
+    annotation records."""
+    stem = f"{i:06d}"
+    png = shard.path(k, "image")
+    for kind in ("image", "landmarks", "segmentation"):
+        if not shard.path(k, kind).is_file():
+            raise InputError("render shard file is missing", shard.path(k, kind))
+    height, width = read_image(png).shape[:2]
+    truth = read_truth(shard.path(k, "landmarks"))
+    seg = read_segmentation(shard.path(k, "segmentation"), shard.classes, lut)
+    if seg.shape != (height, width):
+        raise InputError(
+            f"size {seg.shape} differs from the image's {(height, width)}",
+            shard.path(k, "segmentation"),
+        )
+    shutil.copyfile(png, tmp / f"{stem}.png")
+    write_text(os.fspath(tmp / f"{stem}_ldmks.txt"), ldmks_text(truth["landmarks"]))
+    write_image(tmp / f"{stem}_seg.png", seg.astype(np.float64) / 255.0)
+    image = {
+        "id": i,
+        "file_name": f"{stem}.png",
+        "width": int(width),
+        "height": int(height),
+        "shard": os.fspath(shard.folder),
+        "source_image": str(shard.rows[k]["image"]),
+        "variant": shard.variant,
+    }
+    annotation = _annotation(i, truth["landmarks"], truth["visibility"], width, height)
+    return image, annotation
+
+
+def _replace_folder(tmp: Path, out_dir: Path) -> None:
+    """Put the finished folder ``tmp`` in ``out_dir``'s place (an earlier export is removed)."""
+    old = None
+    if out_dir.exists():
+        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+        os.replace(out_dir, old)
+    os.replace(tmp, out_dir)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------------- command line

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from stages.errors import InputError
+from stages.imageio import read_image
 
 #: Per-image file of a shard -> suffix after the image stem (``000123`` + suffix).
 IMAGE_FILES = {
@@ -102,7 +103,7 @@ def read_shard(folder) -> Shard:
         Naming the file: no metadata.csv or manifest.json, a manifest without a class
         table, a metadata.csv without an ``image`` column.
     """
-    import pandas as pd
+    import pandas as pd  # heavy: only when a shard is read (not at the DAG load)
 
     folder = Path(folder)
     meta_path = folder / "metadata.csv"
@@ -262,8 +263,6 @@ def read_truth(path) -> dict:
 
 def read_segmentation(path, classes: dict[int, str], lut: np.ndarray | None = None):
     """(H, W) int64 class ids of a ``_seg.png`` (checked against ``classes``, then ``lut``)."""
-    from stages.imageio import read_image
-
     seg = np.rint(read_image(path)[..., 0] * 255.0).astype(np.int64)
     unknown = sorted(set(np.unique(seg).tolist()) - set(classes))
     if unknown:
@@ -296,8 +295,6 @@ def read_sample(shard: Shard, k: int, lut: np.ndarray | None = None) -> dict:
         Naming the file: a missing or unreadable file, wrong shapes, a size that differs
         from the image's, segmentation ids outside the class table.
     """
-    from stages.imageio import read_image
-
     paths = {kind: shard.path(k, kind) for kind in IMAGE_FILES if kind != "weights"}
     for p in paths.values():
         if not p.is_file():

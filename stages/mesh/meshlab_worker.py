@@ -16,6 +16,7 @@ op's arrays; the result holds the op's arrays, or an ``error`` string and its ``
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -54,7 +55,7 @@ def _texture_names(mesh, folder: str) -> list[str]:
 
 def read(params: dict, arrays: dict) -> dict:
     """Load ``params["path"]``: vertices, triangles, per-corner UVs (if any), texture names."""
-    import pymeshlab
+    import pymeshlab  # heavy: only in the worker process, for the one op it runs
 
     path = os.path.abspath(params["path"])
     ms = pymeshlab.MeshSet()
@@ -86,7 +87,7 @@ def clean(params: dict, arrays: dict) -> dict:
     Returns the cleaned ``vertices`` and ``tris``, ``source`` (the input triangle every output
     triangle was, corners in the same order) and ``removed`` (per filter, in order).
     """
-    import pymeshlab
+    import pymeshlab  # heavy: only in the worker process, for the one op it runs
 
     tris = arrays["tris"]
     mesh = pymeshlab.Mesh(vertex_matrix=arrays["vertices"], face_matrix=tris.astype(np.int32))
@@ -115,7 +116,7 @@ def clean(params: dict, arrays: dict) -> dict:
 
 def write(params: dict, arrays: dict) -> dict:
     """Save ``vertices`` / ``tris`` (and ``corner_uvs``, an optional texture name) to a file."""
-    import pymeshlab
+    import pymeshlab  # heavy: only in the worker process, for the one op it runs
 
     kwargs = {}
     if "corner_uvs" in arrays:
@@ -138,8 +139,6 @@ OPS = {"read": read, "clean": clean, "write": write}
 
 def main(argv: list[str]) -> int:
     """Answer one request; 0 when the result holds the op's arrays, 1 when it holds an error."""
-    import argparse
-
     ap = argparse.ArgumentParser(
         prog="python -m stages.mesh.meshlab_worker",
         description="Run one pymeshlab request (read, clean or write a mesh) for "

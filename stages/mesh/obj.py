@@ -21,6 +21,7 @@ import os
 import re
 import warnings
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -368,6 +369,89 @@ def _bad_corner(path, contents, f_lines) -> InputError:
     return InputError("face lines could not be parsed", path)
 
 
+class _Corners(NamedTuple):
+    """The corners of an OBJ file's faces, as the ``f`` statements give them."""
+
+    path: str
+    f_lines: np.ndarray  # 0-based line of every face
+    counts: np.ndarray  # corners per face
+    corner_face: np.ndarray  # face of every corner
+
+
+def _corner_indices(path, contents, f_lines, blob, n_corners):
+    """Raw (1-based or negative) vertex, uv and normal indices of every corner.
+
+    Returns ``v_raw, vt_raw, vn_raw, has_vt, has_vn``; a corner without a uv (normal) index
+    has ``has_vt`` (``has_vn``) False and a placeholder 1.
+    """
+    if b"/" not in blob:
+        v_raw = fromstring(blob, np.int64, n_corners)
+        if v_raw is None:
+            raise _bad_corner(path, contents, f_lines)
+        no = np.zeros(n_corners, dtype=bool)
+        return v_raw, v_raw, v_raw, no, no
+    arr = np.frombuffer(blob, dtype=np.uint8)
+    ws = _WHITESPACE[arr]
+    start = ~ws
+    start[1:] &= ws[:-1]
+    token = np.cumsum(start) - 1
+    slash = arr == _SLASH
+    n_slash = np.bincount(token[slash], minlength=n_corners)
+    if n_slash.size != n_corners or n_slash.max() > 2:
+        raise _bad_corner(path, contents, f_lines)
+    double = np.zeros(n_corners, dtype=bool)
+    double[token[:-1][slash[:-1] & slash[1:]]] = True
+    fields = n_slash + 1
+    values = fromstring(
+        blob.replace(b"//", b"/0/").replace(b"/", b" "), np.int64, int(fields.sum())
+    )
+    if values is None:
+        raise _bad_corner(path, contents, f_lines)
+    first = np.cumsum(fields) - fields
+    v_raw = values[first]
+    has_vt = (fields >= 2) & ~double
+    has_vn = fields == 3
+    last = values.size - 1
+    vt_raw = np.where(has_vt, values[np.minimum(first + 1, last)], 1)
+    vn_raw = np.where(has_vn, values[np.minimum(first + 2, last)], 1)
+    return v_raw, vt_raw, vn_raw, has_vt, has_vn
+
+
+def _per_face(corners: _Corners, mask, what):
+    """True when every face uses ``what``, False when none does; raise when mixed."""
+    n_faces = len(corners.counts)
+    n_with = np.bincount(corners.corner_face, weights=mask, minlength=n_faces).astype(np.int64)
+    mixed = (n_with > 0) & (n_with < corners.counts)
+    if mixed.any():
+        k = int(np.argmax(mixed))
+        raise InputError(
+            f"face mixes corners with and without {what}",
+            corners.path,
+            int(corners.f_lines[k]) + 1,
+        )
+    return n_with > 0
+
+
+def _resolve(corners: _Corners, raw, element_lines, what):
+    """0-based indices of the raw (1-based or negative) OBJ indices of every corner."""
+    total = element_lines.size
+    before = np.searchsorted(element_lines, corners.f_lines)[corners.corner_face]
+    idx = np.where(raw > 0, raw - 1, before + raw)
+    bad = (raw == 0) | (idx < 0) | (idx >= total)
+    if bad.any():
+        c = int(np.argmax(bad))
+        line = int(corners.f_lines[corners.corner_face[c]]) + 1
+        r = int(raw[c])
+        if r == 0:
+            msg = f"face refers to {what} 0; OBJ indices start at 1"
+        elif r < 0:
+            msg = f"face refers to {what} {r} but only {before[c]} {_PLURAL[what]} precede it"
+        else:
+            msg = f"face refers to {what} {r} but the file has {total} {_PLURAL[what]}"
+        raise InputError(msg, corners.path, line)
+    return idx
+
+
 def _face_corners(path, contents, f_lines, v_lines, vt_lines, vn_lines):
     """Parse ``f`` statement bodies into faces, uv faces and normal faces (or None)."""
     n_faces = len(contents)
@@ -382,53 +466,12 @@ def _face_corners(path, contents, f_lines, v_lines, vt_lines, vn_lines):
         )
     n_corners = int(offsets[-1])
     blob = b" ".join(contents)
-    corner_face = np.repeat(np.arange(n_faces, dtype=np.int64), counts)
-
-    if b"/" not in blob:
-        v_raw = fromstring(blob, np.int64, n_corners)
-        if v_raw is None:
-            raise _bad_corner(path, contents, f_lines)
-        has_vt = has_vn = np.zeros(n_corners, dtype=bool)
-        vt_raw = vn_raw = v_raw
-    else:
-        arr = np.frombuffer(blob, dtype=np.uint8)
-        ws = _WHITESPACE[arr]
-        start = ~ws
-        start[1:] &= ws[:-1]
-        token = np.cumsum(start) - 1
-        slash = arr == _SLASH
-        n_slash = np.bincount(token[slash], minlength=n_corners)
-        if n_slash.size != n_corners or n_slash.max() > 2:
-            raise _bad_corner(path, contents, f_lines)
-        double = np.zeros(n_corners, dtype=bool)
-        double[token[:-1][slash[:-1] & slash[1:]]] = True
-        fields = n_slash + 1
-        values = fromstring(
-            blob.replace(b"//", b"/0/").replace(b"/", b" "), np.int64, int(fields.sum())
-        )
-        if values is None:
-            raise _bad_corner(path, contents, f_lines)
-        first = np.cumsum(fields) - fields
-        v_raw = values[first]
-        has_vt = (fields >= 2) & ~double
-        has_vn = fields == 3
-        last = values.size - 1
-        vt_raw = np.where(has_vt, values[np.minimum(first + 1, last)], 1)
-        vn_raw = np.where(has_vn, values[np.minimum(first + 2, last)], 1)
-
-    def per_face(mask, what):
-        """True when every face uses ``what``, False when none does; raise when mixed."""
-        n_with = np.bincount(corner_face, weights=mask, minlength=n_faces).astype(np.int64)
-        mixed = (n_with > 0) & (n_with < counts)
-        if mixed.any():
-            k = int(np.argmax(mixed))
-            raise InputError(
-                f"face mixes corners with and without {what}", path, int(f_lines[k]) + 1
-            )
-        return n_with > 0
-
-    face_vt = per_face(has_vt, "texture coordinates")
-    face_vn = per_face(has_vn, "normals")
+    corners = _Corners(path, f_lines, counts, np.repeat(np.arange(n_faces, dtype=np.int64), counts))
+    v_raw, vt_raw, vn_raw, has_vt, has_vn = _corner_indices(
+        path, contents, f_lines, blob, n_corners
+    )
+    face_vt = _per_face(corners, has_vt, "texture coordinates")
+    face_vn = _per_face(corners, has_vn, "normals")
     if face_vt.any() and not face_vt.all():
         k = int(np.argmin(face_vt))
         j = int(np.argmax(face_vt))
@@ -437,32 +480,12 @@ def _face_corners(path, contents, f_lines, v_lines, vt_lines, vn_lines):
             path,
             int(f_lines[k]) + 1,
         )
-
-    def resolve(raw, element_lines, what):
-        """0-based indices of the raw (1-based or negative) OBJ indices of every corner."""
-        total = element_lines.size
-        before = np.searchsorted(element_lines, f_lines)[corner_face]
-        idx = np.where(raw > 0, raw - 1, before + raw)
-        bad = (raw == 0) | (idx < 0) | (idx >= total)
-        if bad.any():
-            c = int(np.argmax(bad))
-            line = int(f_lines[corner_face[c]]) + 1
-            r = int(raw[c])
-            if r == 0:
-                msg = f"face refers to {what} 0; OBJ indices start at 1"
-            elif r < 0:
-                msg = f"face refers to {what} {r} but only {before[c]} {_PLURAL[what]} precede it"
-            else:
-                msg = f"face refers to {what} {r} but the file has {total} {_PLURAL[what]}"
-            raise InputError(msg, path, line)
-        return idx
-
-    faces = Polygons(resolve(v_raw, v_lines, "vertex"), offsets)
+    faces = Polygons(_resolve(corners, v_raw, v_lines, "vertex"), offsets)
     uv_faces = normal_faces = None
     if n_faces and face_vt.all():
-        uv_faces = Polygons(resolve(vt_raw, vt_lines, "texture coordinate"), offsets)
+        uv_faces = Polygons(_resolve(corners, vt_raw, vt_lines, "texture coordinate"), offsets)
     if n_faces and face_vn.all():
-        normal_faces = Polygons(resolve(vn_raw, vn_lines, "normal"), offsets)
+        normal_faces = Polygons(_resolve(corners, vn_raw, vn_lines, "normal"), offsets)
     return faces, uv_faces, normal_faces
 
 

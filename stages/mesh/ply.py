@@ -414,10 +414,8 @@ def _texture_file(header: bytes) -> str | None:
     return m.group(1).decode("utf-8", errors="replace") if m and m.group(1) else None
 
 
-def _build_mesh(path, elements, values, where) -> Mesh:
-    vertex = values.get("vertex")
-    if vertex is None or not next(e for e in elements if e.name == "vertex").count:
-        raise InputError("PLY file has no vertices", path)
+def _vertex_arrays(path, elements, vertex, vline):
+    """The vertex element's positions, normals, colours (0..1) and uvs (None where absent)."""
     declared = {p.name: p.code for p in next(e for e in elements if e.name == "vertex").props}
     for name in ("x", "y", "z"):
         if name not in vertex:
@@ -435,8 +433,6 @@ def _build_mesh(path, elements, values, where) -> Mesh:
             return None
         return np.stack([np.asarray(c, dtype=np.float64) for c in cols], axis=1)
 
-    vline = where.get("vertex")
-
     def finite(arr, what):
         if arr is None:
             return None
@@ -451,7 +447,6 @@ def _build_mesh(path, elements, values, where) -> Mesh:
         return arr
 
     xyz = finite(stack(("x", "y", "z")), "coordinate")
-    n_v = xyz.shape[0]
     normals = finite(stack(("nx", "ny", "nz")), "normal")
     colors = None
     for names in _COLOR_NAMES:
@@ -466,60 +461,76 @@ def _build_mesh(path, elements, values, where) -> Mesh:
         vertex_uvs = finite(stack(names), "texture coordinate")
         if vertex_uvs is not None:
             break
+    return xyz, normals, colors, vertex_uvs
 
+
+def _face_polygons(path, face, fline, n_v) -> Polygons:
+    """The face element's vertex lists, checked (at least 3 corners, indices in range)."""
+    key = next((k for k in ("vertex_indices", "vertex_index") if k in face), None)
+    if key is None or not isinstance(face[key], tuple):
+        raise InputError("face element has no 'vertex_indices' list property", path)
+    counts, flat = face[key]
+    offsets = np.zeros(counts.size + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    short = counts < 3
+    if short.any():
+        k = int(np.argmax(short))
+        raise InputError(
+            f"face {k} has {counts[k]} corners; a face needs at least 3",
+            path,
+            fline(k) if fline else None,
+        )
+    idx = np.asarray(flat)
+    bad = (idx < 0) | (idx >= n_v)
+    if idx.dtype.kind == "f":
+        bad |= idx != np.floor(idx)
+    if bad.any():
+        c = int(np.argmax(bad))
+        k = int(np.searchsorted(offsets, c, side="right") - 1)
+        value = idx[c]
+        if value != np.floor(value):
+            msg = f"face {k} has a non-integer vertex index {value:g}"
+        else:
+            msg = f"face {k} refers to vertex {int(value)} but the file has {n_v} vertices"
+        raise InputError(msg, path, fline(k) if fline else None)
+    return Polygons(idx.astype(np.int64), offsets)
+
+
+def _face_uvs(path, texcoord, faces: Polygons, fline):
+    """Distinct uvs and uv faces of a face element's ``texcoord`` list (per-corner pairs)."""
+    counts, offsets = np.diff(faces.offsets), faces.offsets
+    tcounts, tflat = texcoord
+    mismatch = tcounts != 2 * counts
+    if mismatch.any():
+        k = int(np.argmax(mismatch))
+        raise InputError(
+            f"face {k} has {tcounts[k]} texcoord values for {counts[k]} corners",
+            path,
+            fline(k) if fline else None,
+        )
+    corner_uv = np.asarray(tflat, dtype=np.float64).reshape(-1, 2)
+    ok = np.isfinite(corner_uv).all(axis=1)
+    if not ok.all():
+        k = int(np.searchsorted(offsets, int(np.argmin(ok)), side="right") - 1)
+        raise InputError(f"face {k} has a non-finite texcoord", path, fline(k) if fline else None)
+    uvs, uv_idx = _distinct_rows(corner_uv)
+    return uvs, Polygons(uv_idx, offsets)
+
+
+def _build_mesh(path, elements, values, where) -> Mesh:
+    vertex = values.get("vertex")
+    if vertex is None or not next(e for e in elements if e.name == "vertex").count:
+        raise InputError("PLY file has no vertices", path)
+    xyz, normals, colors, vertex_uvs = _vertex_arrays(path, elements, vertex, where.get("vertex"))
     faces = Polygons.empty()
     uvs = uv_faces = None
     face = values.get("face")
     if face is not None:
-        key = next((k for k in ("vertex_indices", "vertex_index") if k in face), None)
-        if key is None or not isinstance(face[key], tuple):
-            raise InputError("face element has no 'vertex_indices' list property", path)
-        counts, flat = face[key]
         fline = where.get("face")
-        offsets = np.zeros(counts.size + 1, dtype=np.int64)
-        np.cumsum(counts, out=offsets[1:])
-        short = counts < 3
-        if short.any():
-            k = int(np.argmax(short))
-            raise InputError(
-                f"face {k} has {counts[k]} corners; a face needs at least 3",
-                path,
-                fline(k) if fline else None,
-            )
-        idx = np.asarray(flat)
-        bad = (idx < 0) | (idx >= n_v)
-        if idx.dtype.kind == "f":
-            bad |= idx != np.floor(idx)
-        if bad.any():
-            c = int(np.argmax(bad))
-            k = int(np.searchsorted(offsets, c, side="right") - 1)
-            value = idx[c]
-            if value != np.floor(value):
-                msg = f"face {k} has a non-integer vertex index {value:g}"
-            else:
-                msg = f"face {k} refers to vertex {int(value)} but the file has {n_v} vertices"
-            raise InputError(msg, path, fline(k) if fline else None)
-        faces = Polygons(idx.astype(np.int64), offsets)
+        faces = _face_polygons(path, face, fline, xyz.shape[0])
         texcoord = face.get("texcoord")
         if isinstance(texcoord, tuple):
-            tcounts, tflat = texcoord
-            mismatch = tcounts != 2 * counts
-            if mismatch.any():
-                k = int(np.argmax(mismatch))
-                raise InputError(
-                    f"face {k} has {tcounts[k]} texcoord values for {counts[k]} corners",
-                    path,
-                    fline(k) if fline else None,
-                )
-            corner_uv = np.asarray(tflat, dtype=np.float64).reshape(-1, 2)
-            ok = np.isfinite(corner_uv).all(axis=1)
-            if not ok.all():
-                k = int(np.searchsorted(offsets, int(np.argmin(ok)), side="right") - 1)
-                raise InputError(
-                    f"face {k} has a non-finite texcoord", path, fline(k) if fline else None
-                )
-            uvs, uv_idx = _distinct_rows(corner_uv)
-            uv_faces = Polygons(uv_idx, offsets)
+            uvs, uv_faces = _face_uvs(path, texcoord, faces, fline)
     if uvs is None and vertex_uvs is not None:
         uvs, uv_faces = vertex_uvs, faces
     return Mesh(

@@ -229,7 +229,7 @@ def uniform_laplacian(edges: np.ndarray, n_vertices: int):
     -------
     (V, V) scipy.sparse.csr_matrix
     """
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # only where a sparse operator is built
 
     A = adjacency_matrix(edges, n_vertices)
     deg = np.asarray(A.sum(axis=1)).ravel()

@@ -8,6 +8,7 @@ scan in its own frame: model points are mapped into the scan frame to query, and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,6 +22,7 @@ from .geometry import SurfaceQuery, vertex_normals
 from .rigid import Similarity
 
 __all__ = [
+    "AtlasMesh",
     "Correspondences",
     "FitSchedule",
     "RefineSettings",
@@ -119,12 +121,18 @@ def correspondences(
     return c
 
 
+class AtlasMesh(NamedTuple):
+    """A triangle mesh with its uv atlas (a :class:`~stages.register.scan.Scan` is one too)."""
+
+    vertices: np.ndarray  # (N, 3) float
+    tris: np.ndarray  # (K, 3) int
+    uvs: np.ndarray  # (T, 2) float
+    uv_tris: np.ndarray  # (K, 3) int, row-aligned with tris
+
+
 def measured_vertices(
-    vertices: np.ndarray,
-    tris: np.ndarray,
+    mesh: AtlasMesh,
     normals: np.ndarray,
-    uvs: np.ndarray,
-    uv_tris: np.ndarray,
     displacement: np.ndarray,
     scale: float,
     *,
@@ -142,12 +150,10 @@ def measured_vertices(
 
     Parameters
     ----------
-    vertices : (N, 3) float, scan frame
-    tris : (K, 3) int
+    mesh : AtlasMesh or Scan
+        ``vertices`` (scan frame), ``tris``, and the scan's atlas ``uvs``, ``uv_tris``.
     normals : (N, 3) float
         Unit vertex normals, oriented outwards (the map's + direction).
-    uvs : (T, 2) float, uv_tris : (K, 3) int
-        The scan's atlas, row-aligned with ``tris``.
     displacement : (H, W) float
         The scan's displacement map, model units along the normal.
     scale : float
@@ -165,8 +171,9 @@ def measured_vertices(
     (N, 3) float64, scan frame. A vertex on several atlas islands (a seam) takes the mean of
     its corners' samples.
     """
-    import cv2
+    import cv2  # heavy: OpenCV, only for a fit on the measured surface
 
+    vertices, tris, uvs, uv_tris = mesh.vertices, mesh.tris, mesh.uvs, mesh.uv_tris
     img = np.asarray(displacement, dtype=np.float32)
     if ignore is not None:  # ignored texels take the weighted mean of their surroundings
         ign = np.asarray(ignore, np.float32)

@@ -202,37 +202,13 @@ def _unit_normals(corners: np.ndarray) -> np.ndarray:
 KERNEL_ENV = "CLOSEST_POINT_KERNEL"
 
 
-def _extents(c, C, N, size, R, T, ball):
-    """How far the corners of each node reach from its centre, written into ``R, T, ball``.
-
-    Node ``j`` holds the triangles ``c[j * size : (j + 1) * size]`` (of (K, 3, 3) corners);
-    ``R`` is the largest distance of one of their corners from the axis through ``C[j]``
-    along ``N[j]``, ``T`` along that axis and ``ball`` from ``C[j]``. Plain Python;
-    :func:`_kernel` compiles it.
-    """
-    for j in range(C.shape[0]):
-        r2 = t = b2 = 0.0
-        for k in range(j * size, min((j + 1) * size, c.shape[0])):
-            for v in range(3):
-                h = d2 = 0.0
-                for i in range(3):
-                    h += (c[k, v, i] - C[j, i]) * N[j, i]
-                lat2 = 0.0
-                for i in range(3):
-                    d = c[k, v, i] - C[j, i]
-                    lat2 += (d - h * N[j, i]) * (d - h * N[j, i])
-                    d2 += d * d
-                r2, t, b2 = max(r2, lat2), max(t, abs(h)), max(b2, d2)
-        R[j], T[j], ball[j] = np.sqrt(r2), t, np.sqrt(b2)
-
-
 def _hierarchy(corners, centres, radii, unit_normals, pad, branching: int = 8) -> dict:
     """A bounding-volume hierarchy of flat cylinders over the triangles, as flat node arrays.
 
     Triangles are sorted along a Morton curve of their ball centres; a node of level ``l``
     holds ``branching ** l`` consecutive sorted triangles (one root on top, the triangles as
     leaves). Every node is bounded by the cylinder around its mean normal and the ball around
-    its mean centre that hold all its corners (:func:`_extents`); a leaf by its triangle's
+    its mean centre that hold all its corners (:func:`~stages.register.kernels.extents`); a leaf by its triangle's
     disk (ball centre, unit normal, ball radius). Nodes are numbered from the root down, level
     by level; a node's children are ``first .. first + count - 1`` (none for a leaf, whose
     triangle is ``tri``).
@@ -279,102 +255,9 @@ def _hierarchy(corners, centres, radii, unit_normals, pad, branching: int = 8) -
     return out
 
 
-def _search(q, V, tris, C, N, R, T, ball, first, count, tri, leaf, guess, out, out_tri):
-    """Closest points of ``q`` (m, 3) down a :func:`_hierarchy`, one query after the other.
-
-    Best first: from the leaf of the first guess ``guess`` (a triangle per query) and the
-    root, the children of a node nearer than the best distance so far are visited nearest
-    first; a leaf is projected as :func:`closest_points_on_triangles` does (the same regions,
-    the same sums in the same order). ``out`` (m, 7) gets point, barycentric coordinates and
-    squared distance, ``out_tri`` the triangle, the lowest index among equally near ones.
-    Plain Python; :func:`_kernel` compiles it.
-    """
-    stack = np.empty(1024, dtype=np.int64)
-    bounds = np.empty(1024)
-    cand = np.empty(64, dtype=np.int64)
-    cand_lb = np.empty(64)
-    for i in range(q.shape[0]):
-        p = q[i]
-        best, best_t = np.inf, -1
-        stack[0], bounds[0] = 0, 0.0  # the root, below the first guess
-        stack[1], bounds[1] = leaf[guess[i]], 0.0
-        top = 2
-        while top > 0:
-            top -= 1
-            node, lb = stack[top], bounds[top]
-            if lb > np.sqrt(best):
-                continue
-            if count[node] > 0:
-                m = 0
-                for c in range(first[node], first[node] + count[node]):
-                    h = lat2 = dd2 = 0.0
-                    for k in range(3):
-                        h += (p[k] - C[c, k]) * N[c, k]
-                    for k in range(3):
-                        d = p[k] - C[c, k]
-                        lat2 += (d - h * N[c, k]) * (d - h * N[c, k])
-                        dd2 += d * d
-                    hh, ll = max(abs(h) - T[c], 0.0), max(np.sqrt(lat2) - R[c], 0.0)
-                    lbc = max(np.sqrt(hh * hh + ll * ll), np.sqrt(dd2) - ball[c])
-                    if not lbc > np.sqrt(best):
-                        j = m  # sorted, the farthest first
-                        while j > 0 and cand_lb[j - 1] < lbc:
-                            cand[j], cand_lb[j] = cand[j - 1], cand_lb[j - 1]
-                            j -= 1
-                        cand[j], cand_lb[j] = c, lbc
-                        m += 1
-                for j in range(m):  # the nearest on top
-                    stack[top], bounds[top] = cand[j], cand_lb[j]
-                    top += 1
-                continue
-            t = tri[node]
-            a, b, c = V[tris[t, 0]], V[tris[t, 1]], V[tris[t, 2]]
-            d1 = d2 = d3 = d4 = d5 = d6 = 0.0
-            for k in range(3):
-                ab, ac = b[k] - a[k], c[k] - a[k]
-                d1 += ab * (p[k] - a[k])
-                d2 += ac * (p[k] - a[k])
-                d3 += ab * (p[k] - b[k])
-                d4 += ac * (p[k] - b[k])
-                d5 += ab * (p[k] - c[k])
-                d6 += ac * (p[k] - c[k])
-            va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-            if d1 <= 0 and d2 <= 0:
-                l0, l1, l2 = 1.0, 0.0, 0.0
-            elif d3 >= 0 and d4 <= d3:
-                l0, l1, l2 = 0.0, 1.0, 0.0
-            elif d6 >= 0 and d5 <= d6:
-                l0, l1, l2 = 0.0, 0.0, 1.0
-            elif vc <= 0 and d1 >= 0 and d3 <= 0:
-                v = d1 / (d1 - d3)
-                l0, l1, l2 = 1 - v, v, 0.0
-            elif vb <= 0 and d2 >= 0 and d6 <= 0:
-                w = d2 / (d2 - d6)
-                l0, l1, l2 = 1 - w, 0.0, w
-            elif va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
-                w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-                l0, l1, l2 = 0.0, 1 - w, w
-            else:
-                v, w = vb / (va + vb + vc), vc / (va + vb + vc)
-                l0, l1, l2 = 1 - v - w, v, w
-            if not (np.isfinite(l0) and np.isfinite(l1) and np.isfinite(l2)):
-                l0, l1, l2 = 1.0, 0.0, 0.0  # a degenerate triangle: its first corner
-            x0 = l0 * a[0] + l1 * b[0] + l2 * c[0]
-            x1 = l0 * a[1] + l1 * b[1] + l2 * c[1]
-            x2 = l0 * a[2] + l1 * b[2] + l2 * c[2]
-            dist2 = ((x0 - p[0]) * (x0 - p[0]) + (x1 - p[1]) * (x1 - p[1])) + (x2 - p[2]) * (
-                x2 - p[2]
-            )
-            if dist2 < best or (dist2 == best and t < best_t):
-                best, best_t = dist2, t
-                out[i, 0], out[i, 1], out[i, 2] = x0, x1, x2
-                out[i, 3], out[i, 4], out[i, 5], out[i, 6] = l0, l1, l2, dist2
-        out_tri[i] = best_t
-
-
 @functools.cache
 def _kernel():
-    """:func:`_search` and :func:`_extents` compiled, or None where numba is missing or
+    """:func:`~stages.register.kernels.search` and :func:`~stages.register.kernels.extents`, or None where numba is missing or
     ``CLOSEST_POINT_KERNEL=numpy``."""
     choice = os.environ.get(KERNEL_ENV, "numba").strip().lower()
     if choice not in ("numba", "numpy"):
@@ -382,11 +265,10 @@ def _kernel():
     if choice == "numpy":
         return None
     try:
-        from numba import njit
+        from . import kernels  # heavy: numba, only where the compiled search is used
     except ImportError:
         return None
-    jit = njit(nogil=True, cache=True, error_model="numpy")
-    return jit(_search), jit(_extents)
+    return kernels.search, kernels.extents
 
 
 class _Balls:
@@ -487,7 +369,7 @@ class SurfaceQuery:
     * compiled (numba; the default where it is installed, ``CLOSEST_POINT_KERNEL=numpy`` in
       the environment turns it off): a hierarchy of flat bounding cylinders over the
       triangles (:func:`_hierarchy`), searched best first from the triangle with the nearest
-      bounding-ball centre (:func:`_search`);
+      bounding-ball centre (:func:`~stages.register.kernels.search`);
     * vectorised numpy, on :class:`scipy.spatial.cKDTree` s. Every triangle, split where it is
       large, is covered by balls of at most a common radius ``R`` (:class:`_Balls`), and
       grouped with its neighbours into small patches bounded by flat cylinders
@@ -601,10 +483,8 @@ class SurfaceQuery:
         h = self.hierarchy
         guess = self.tree.query(q, k=1, workers=workers)[1].astype(np.int64)
         res, tri = np.empty((len(q), 7)), np.empty(len(q), dtype=np.int64)
-        self._compiled[0](
-            np.ascontiguousarray(q), self.vertices, self.tris, h["C"], h["N"], h["R"], h["T"],
-            h["b"], h["first"], h["count"], h["tri"], h["leaf"], guess, res, tri,
-        )  # fmt: skip
+        nodes = tuple(h[key] for key in ("C", "N", "R", "T", "b", "first", "count", "tri", "leaf"))
+        self._compiled[0](np.ascontiguousarray(q), self.vertices, self.tris, nodes, guess, res, tri)
         return {"d2": res[:, 6], "tri": tri, "point": res[:, :3], "bary": res[:, 3:6]}
 
     def _closest(self, q: np.ndarray, pairs: int, workers: int) -> dict:

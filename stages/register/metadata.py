@@ -26,9 +26,12 @@ import json
 import os
 from dataclasses import dataclass
 
+import jsonschema
 import numpy as np
+import yaml
 
 from stages.errors import InputError
+from stages.imageio import srgb_to_linear
 from stages.shipped import schema_path
 
 #: The schema of ``scan.json``.
@@ -52,8 +55,6 @@ _AXES = {
 
 @functools.cache
 def schema() -> dict:
-    import yaml
-
     with open(SCHEMA_PATH) as fh:
         return yaml.safe_load(fh)
 
@@ -95,8 +96,6 @@ class ScanMetadata:
 
     def decode_albedo(self, albedo: np.ndarray, display_encoded: bool) -> np.ndarray:
         """Linear albedo from the stored values (``display_encoded``: an 8/16-bit file)."""
-        from stages.imageio import srgb_to_linear
-
         space = self.albedo_colour_space
         if space == "srgb" or (space == "auto" and display_encoded):
             return srgb_to_linear(albedo).astype(np.float32)
@@ -104,8 +103,6 @@ class ScanMetadata:
 
     def decode_displacement(self, stored: np.ndarray) -> np.ndarray:
         """``(stored - midlevel) * scale``, in :attr:`displacement_units`."""
-        from stages.imageio import srgb_to_linear
-
         if self.displacement_colour_space == "srgb":
             stored = srgb_to_linear(stored)
         out = (stored - np.float32(self.displacement_midlevel)) * np.float32(
@@ -167,8 +164,6 @@ def read_metadata(scan_dir) -> ScanMetadata:
         Unreadable JSON, an unknown key or value (named, with the allowed ones), or ``up`` and
         ``forward`` along the same axis; naming ``scan.json``.
     """
-    import jsonschema
-
     path = os.path.join(os.fspath(scan_dir), METADATA_NAME)
     values = _defaults()
     if os.path.exists(path):

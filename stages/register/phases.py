@@ -305,11 +305,8 @@ def model_fit(
         # the map is in model units: the rigid scale converts it (its error is a tiny fraction
         # of a height that is itself a fraction of a millimetre)
         measured = measured_vertices(
-            scan.vertices,
-            scan.tris,
+            scan,
             surface.vnormals,
-            scan.uvs,
-            scan.uv_tris,
             model_unit_displacement(model, scan, pose.scale),
             pose.scale,
             sigma=p["measured_blur"],

@@ -214,7 +214,7 @@ def coarse_alignment(
     mu_s, Vs, ws = _principal_frame(scan_s)
     mu_m, Vm, wm = _principal_frame(model_reference)
     s0 = float(np.sqrt(wm.sum() / ws.sum()))  # scan -> model scale
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # heavy: scipy, only when no landmarks give the pose
 
     tree = cKDTree(model_surface)
     best, best_score, scores = None, np.inf, []

@@ -330,7 +330,7 @@ def preview_image(model: FaceModel, result: RegistrationResult, size: int = 512)
     -------
     (size, 2 size, 3) float32 in [0, 1]
     """
-    import cv2
+    import cv2  # heavy: OpenCV, only for the preview figure
 
     skin = model.regions["skin"]
     verts = result.vertices[skin]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -140,8 +141,6 @@ def _landmark_points(path: str) -> list:
     """The points of a landmark file, by its format (see :func:`read_landmarks`)."""
     ext = os.path.splitext(path)[1].lower()
     if ext == ".pp":
-        import xml.etree.ElementTree as ET
-
         try:
             root = ET.parse(path).getroot()
         except (OSError, ET.ParseError) as exc:

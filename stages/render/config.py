@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import glob
+import importlib.util
 import os
 
 from stages.errors import InputError
@@ -73,8 +74,6 @@ DEFAULTS = defaults("render")
 
 def hdri_folder() -> str:
     """Folder of Blender's CC0 world HDRIs inside the bpy module."""
-    import importlib.util
-
     spec = importlib.util.find_spec("bpy")
     if spec is None or not spec.submodule_search_locations:
         raise InputError("the bpy module is not installed; cannot find Blender's HDRIs")

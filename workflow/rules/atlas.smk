@@ -1,6 +1,4 @@
-def atlas_outputs():
-    """The atlas previews of every model expression."""
-    return [layout.atlas(e, "preview.png") for e in ATLAS_EXPRESSIONS]
+include: "inputs/atlas.smk"
 
 
 rule tension_atlas:

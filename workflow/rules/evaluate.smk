@@ -2,7 +2,7 @@
 # set, the tables and the figure panels of the HTML report (snakemake --report report.html).
 
 
-include: "evaluate_common.smk"
+include: "inputs/evaluate.smk"
 
 
 report: "../report/workflow.rst"

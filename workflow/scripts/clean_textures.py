@@ -5,12 +5,12 @@ import sys
 
 sys.path.insert(0, os.path.abspath(os.path.join(snakemake.scriptdir, "..", "..")))  # noqa: F821
 
-from stages.clean import run_clean_textures  # noqa: E402
+from stages.clean import CleanFiles, run_clean_textures  # noqa: E402
 from stages.logs import stage_run  # noqa: E402
 
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
-    run_clean_textures(
+    files = CleanFiles(
         list(sm.input.albedo),
         list(sm.input.displacement),
         list(sm.input.coverage),
@@ -21,6 +21,5 @@ with stage_run(sm.log[0], job=sm) as progress:
         list(sm.output.albedo),
         list(sm.output.displacement),
         preview_png=sm.output.preview,
-        params=sm.params.clean,
-        progress=progress,
     )
+    run_clean_textures(files, sm.params.clean, progress=progress)
