@@ -178,6 +178,27 @@ def _runs_dag(func, depth: int = 0) -> bool:
     return found
 
 
+#: The test files that take longest (pytest --durations=0 on 2 cores), longest first.
+LONG_FILES_FIRST = [
+    "test_workflow.py",
+    "test_faults.py",
+    "test_pipeline_truth.py",
+    "test_heal.py",
+    "test_register_gate.py",
+    "test_register.py",
+    "test_simulate.py",
+    "test_render.py",
+    "test_addon_parity.py",
+    "test_scan_metadata.py",
+    "test_bad_input.py",
+    "test_graft.py",
+    "test_mesh_pymeshlab.py",
+    "test_clean.py",
+    "test_wrinkles.py",
+    "test_entry_points.py",
+]
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark ``dag`` every test that runs a Snakemake DAG, itself or through a fixture, so that
     ``make test-fast`` (``-m "not dag and not slow"``) leaves them out."""
@@ -189,3 +210,7 @@ def pytest_collection_modifyitems(config, items):
                 funcs += [d.func for d in info.name2fixturedefs.get(name, ())]
         if any(f is not None and _runs_dag(f) for f in funcs):
             item.add_marker(pytest.mark.dag)
+    # Two workers take whole files in this order: the longest files first, so that both
+    # finish together instead of one waiting on a long file handed out last.
+    rank = {name: i for i, name in enumerate(LONG_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

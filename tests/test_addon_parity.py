@@ -363,6 +363,7 @@ def parity(addon, ict_path):
     return result
 
 
+@pytest.mark.slow
 @pytest.mark.ict
 @pytest.mark.parametrize("name", EXPRESSIONS)
 def test_raw_tension_matches_addon(parity, name):

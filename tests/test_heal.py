@@ -272,6 +272,26 @@ def test_a_truncated_wrinkle_map_is_made_again(built):
     assert digests(built, "results") == before
 
 
+@pytest.mark.parametrize(
+    "options",
+    [("--summary",), ("--dag",), ("--lint",), ("--list-changes", "code"), ("-n",)],
+    ids=["summary", "dag", "lint", "list-changes", "dry-run"],
+)
+def test_read_only_runs_never_remove_a_damaged_output(built, options):
+    """``--summary``, ``--dag``, ``--lint``, ``--list-changes`` and a dry run look, never heal."""
+    rel = "results/wrinkles/id000/compressed_albedo.1001.exr"
+    data = (built / rel).read_bytes()
+    st = (built / rel).stat()
+    try:
+        os.truncate(built / rel, len(data) // 3)
+        run_snakemake(built, "all", *TINY, *options, check=False)
+        assert (built / rel).exists(), f"{' '.join(options)} removed {rel}"
+        assert (built / rel).stat().st_size == len(data) // 3
+    finally:
+        (built / rel).write_bytes(data)
+        os.utime(built / rel, ns=(st.st_atime_ns, st.st_mtime_ns))
+
+
 def test_a_damaged_map_read_by_the_graft_names_the_file_and_its_rule(built):
     before = digests(built, "results")
     rel = "results/wrinkles/id000/expanded_albedo.1001.exr"

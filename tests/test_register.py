@@ -299,6 +299,7 @@ def ict_run(ict_model, tmp_path_factory):
 
 
 # ---------------------------------------------------------------------------- accuracy
+@pytest.mark.slow
 @pytest.mark.parametrize("scan", ["neutral", "smile", "brows"])
 def test_demo_vertex_error(demo_model, demo_run, scan):
     med, p95 = face_errors(demo_model, demo_run["result"][scan].vertices, demo_run["truth"][scan])
@@ -306,6 +307,7 @@ def test_demo_vertex_error(demo_model, demo_run, scan):
     assert p95 < 1.5, f"{scan}: p95 {p95:.3f}%"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scan", ["neutral", "smile"])
 def test_ict_vertex_error(ict_model, ict_run, scan):
     med, p95 = face_errors(ict_model, ict_run["result"][scan].vertices, ict_run["truth"][scan])
@@ -313,6 +315,7 @@ def test_ict_vertex_error(ict_model, ict_run, scan):
     assert p95 < 1.5, f"{scan}: p95 {p95:.3f}%"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scan", ["neutral", "smile", "brows"])
 def test_demo_rigid_recovery(demo_run, scan):
     """The recovered similarity matches the seeded one, with (neutral, brows) and without
@@ -323,6 +326,7 @@ def test_demo_rigid_recovery(demo_run, scan):
     assert abs(got.scale / T["scale"] - 1) < 0.005
 
 
+@pytest.mark.slow
 def test_ict_rigid_recovery(ict_run):
     for scan in ("neutral", "smile"):  # without and with landmarks
         T = ict_run["transform"][scan]
@@ -331,18 +335,21 @@ def test_ict_rigid_recovery(ict_run):
         assert abs(got.scale / T["scale"] - 1) < 0.005, scan
 
 
+@pytest.mark.slow
 def test_demo_albedo_psnr(demo_model, demo_run):
     for scan in ("neutral", "smile", "brows"):
         psnr = baked_albedo_psnr(demo_model, demo_run["result"][scan], 256)
         assert psnr >= 30.0, f"{scan}: {psnr:.1f} dB"
 
 
+@pytest.mark.slow
 def test_ict_albedo_psnr(ict_model, ict_run):
     for scan in ("neutral", "smile"):
         psnr = baked_albedo_psnr(ict_model, ict_run["result"][scan], 256)
         assert psnr >= 30.0, f"{scan}: {psnr:.1f} dB"
 
 
+@pytest.mark.slow
 def test_demo_baked_displacement(demo_model, demo_run):
     """Registered surface plus baked displacement is the scanned surface: the map's relief comes
     back, plus the sensor noise of the scan mesh (0.01 cm against a 0.02 cm amplitude).
@@ -373,6 +380,7 @@ def test_demo_baked_displacement(demo_model, demo_run):
     assert abs(np.mean(relief - truth)) < 0.003
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scan", ["smile", "brows"])
 def test_demo_expression_coefficients(demo_model, demo_run, scan):
     """Expression weights come back within their bounds [0, 1], with no spurious ones: the
@@ -387,6 +395,7 @@ def test_demo_expression_coefficients(demo_model, demo_run, scan):
     assert rms < 0.06, f"{scan}: coefficient RMS error {rms:.3f}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scan", ["smile", "brows"])
 def test_demo_tension_correlation(demo_model, demo_run, scan):
     r = face_tension_r(
@@ -399,6 +408,7 @@ def test_demo_tension_correlation(demo_model, demo_run, scan):
     assert r >= 0.9, f"{scan}: r = {r:.3f}"
 
 
+@pytest.mark.slow
 def test_ict_tension_correlation(ict_model, ict_run):
     r = face_tension_r(
         ict_model,
@@ -410,6 +420,7 @@ def test_ict_tension_correlation(ict_model, ict_run):
     assert r >= 0.9, f"r = {r:.3f}"
 
 
+@pytest.mark.slow
 def test_outputs_written(demo_model, demo_run):
     z = read_registration(demo_run["npz"])
     V = demo_model.n_vertices
@@ -674,6 +685,7 @@ def test_unknown_parameter(demo_model, good_scan):
 
 
 # ---------------------------------------------------------------------------- the simulator
+@pytest.mark.slow
 def test_simulated_identity(demo_model, tmp_path):
     """Register a neutral and one expression written by stages.simulate against its truth."""
     sim = pytest.importorskip("stages.simulate")
@@ -723,6 +735,7 @@ def test_simulated_identity(demo_model, tmp_path):
     assert r >= 0.9, r
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ext", [".png", ".jpg"])
 def test_8bit_albedo_is_decoded_from_srgb(demo_model, good_scan, tmp_path, ext):
     """An 8-bit albedo (a photograph's PNG or JPEG) holds sRGB values: the scan reader gives

@@ -205,6 +205,7 @@ def _no_outputs(outs):
 
 
 # ---------------------------------------------------------------------------- good scans
+@pytest.mark.slow
 def test_good_scans_pass(lib, tmp_path):
     report = _strict_json(lib["outs"][2])
     assert report["gate"]["passed"] is True and report["gate"]["failed"] == []
@@ -224,6 +225,7 @@ def test_good_scans_pass(lib, tmp_path):
     assert m["landmark_residual_percent"] is None
 
 
+@pytest.mark.slow
 def test_ict_scan_passes(ict_model, tmp_path):
     from stages.simulate import simulate_identity
 

@@ -60,6 +60,7 @@ def test_defaults_without_scan_json(scan):
     assert load_scan(scan["folder"]).meta == meta
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "metadata, encode, exact",
     [

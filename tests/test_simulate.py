@@ -388,6 +388,7 @@ def _true_registration_bake(model, root, scan, size):
     return out["displacement"][..., 0].astype(np.float64), out["coverage"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["demo", "ict"])
 def test_scan_atlas_bakes_back_to_truth(which, demo_model, request, tmp_path):
     """With the true registration, baking a scan gives back its true wrinkles.

@@ -39,6 +39,7 @@ def installed(tmp_path_factory) -> Path:
     """A fresh venv with the wheel installed: its python."""
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"
+    src.mkdir()
     for name in SOURCE:
         path = ROOT / name
         if path.is_dir():  # symlinks kept: the package's _data links into the tree
