@@ -33,6 +33,7 @@ include: "workflow/rules/wrinkles.smk"
 include: "workflow/rules/pool.smk"
 include: "workflow/rules/render.smk"
 include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/fidelity.smk"
 include: "workflow/rules/inputs/all.smk"
 
 

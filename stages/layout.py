@@ -53,6 +53,9 @@ REPORT = os.path.join(RESULTS, "report")
 ATLAS = os.path.join(RESULTS, "atlas")
 LANDMARKS = os.path.join(RESULTS, "landmarks")
 NORMALS = os.path.join(RESULTS, "normals")
+FIDELITY = os.path.join(RESULTS, "fidelity")
+#: Every identity's fidelity rows in one table (stages.evaluate.fidelity.COLUMNS).
+FIDELITY_TABLE = os.path.join(FIDELITY, "fidelity.csv")
 
 #: Snakemake wildcards of the rules' patterns (pass them for a path function's names).
 IDENTITY = "{identity}"
@@ -185,6 +188,16 @@ def evaluation(name: str) -> str:
 def report(name: str) -> str:
     """A figure or page of the report (``<figure>.png``, ``registration.html``)."""
     return os.path.join(REPORT, name)
+
+
+def fidelity(identity: str) -> str:
+    """One identity's render-space truth folder (``base``, ``full``, ``truth`` per expression)."""
+    return os.path.join(FIDELITY, identity)
+
+
+def fidelity_figure(identity: str) -> str:
+    """One identity's fidelity figure: base | full | truth | differences, per expression."""
+    return os.path.join(FIDELITY, f"{identity}.png")
 
 
 def render_shard(variant: str, item: str) -> str:

@@ -71,6 +71,8 @@ render:
   samples: 1
 showcase:
   enabled: false  # its own tests render it (tests/test_render.py)
+fidelity:
+  enabled: false  # its own tests render it (tests/test_fidelity.py, tests/test_pipeline_truth.py)
 evaluate:
   enabled: false  # these tests plan the pipeline's jobs; the evaluation has its own tests
 """
@@ -178,8 +180,10 @@ def _runs_dag(func, depth: int = 0) -> bool:
     return found
 
 
-#: The test files that take longest (pytest --durations=0 on 2 cores), longest first.
+#: The test files that take longest (pytest --durations=0 on 2 cores), longest first; the
+#: SLURM tests lead, as they mostly wait on the cluster while the other worker computes.
 LONG_FILES_FIRST = [
+    "test_slurm.py",
     "test_workflow.py",
     "test_faults.py",
     "test_pipeline_truth.py",

@@ -48,7 +48,7 @@ def _lab(demo_model, work, with_smile, names, extra=""):
         f"scans:\n  source: lab\n  texture_size: 64\n{extra}"
         "render_shards:\n  count: 1\n  images_per_shard: 4\n  variants: [base, full]\n"
         "render:\n  resolution: 32\n  samples: 1\n"
-        "showcase:\n  enabled: false\nevaluate:\n  enabled: false\n"
+        "showcase:\n  enabled: false\nfidelity:\n  enabled: false\nevaluate:\n  enabled: false\n"
     )
 
 

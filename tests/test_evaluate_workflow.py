@@ -111,6 +111,8 @@ render:
   expression: {blink_share: 0.5, wink_share: 0.5, squint_share: 0.0, neutral_share: 0.0}
 showcase:
   enabled: false  # its own tests render it (tests/test_render.py)
+fidelity:
+  enabled: false  # its own tests render it (tests/test_fidelity.py)
 evaluate:
   test_shards: 1
   model: {crop_size: 32, channels: [8, 16], hidden: 16, eyelid_points: 3}

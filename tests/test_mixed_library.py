@@ -81,7 +81,7 @@ def test_neutral_only_folder_grafts_from_the_simulated_library(demo_model, tmp_p
         "  expressions: [smile]\n  texture_size: 64\n"
         "render_shards:\n  count: 1\n  images_per_shard: 2\n  variants: [base, full]\n"
         "render:\n  resolution: 32\n  samples: 1\n"
-        "showcase:\n  enabled: false\nevaluate:\n  enabled: false\n"
+        "showcase:\n  enabled: false\nfidelity:\n  enabled: false\nevaluate:\n  enabled: false\n"
     )
     run_snakemake(work, "all", "--configfile", "config/mixed.yaml")
     results = work / "results"

@@ -25,8 +25,15 @@ render:
   resolution: 256
   samples: 8
   expression: {blink_share: 0.3, wink_share: 0.0, squint_share: 0.3, neutral_share: 0.3}
+fidelity:
+  novel: 2
 """
 EXPRESSIONS = ("surprise", "frown", "blink")
+#: What the scanned expressions' rendered wrinkles reach against the true wrinkles on all face
+#: pixels (measured here: correlation median 0.91, gains 0.42-0.71; docs/fidelity.md): a
+#: render without the wrinkles scores 0 on both.
+FIDELITY_CORRELATION = 0.8
+FIDELITY_GAIN = (0.3, 1.3)
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +44,7 @@ def pipeline(tmp_path_factory):
         "results/wrinkles/id000/manifest.json",
         "results/registered/id001/neutral.npz",
         "results/renders/full/1-of-1",
+        "results/fidelity/fidelity.csv",
     ]
     run_snakemake(work, *targets, "--configfile", "config/tiny.yaml")
     return work
@@ -330,3 +338,24 @@ def test_dry_run_does_not_import_bpy(pipeline):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "BPY-ABSENT" in proc.stdout, proc.stdout[-2000:]
+
+
+def test_rendered_wrinkles_follow_the_truth(pipeline):
+    """The pipeline's wrinkle maps, rendered, against the simulator's own textures of the same
+    expression meshes: the rendered change full - base follows the true wrinkles' change
+    (truth - true_neutral) on the face pixels, at a measured share of its size."""
+    import pandas as pd
+
+    t = pd.read_csv(pipeline / "results/fidelity/fidelity.csv")
+    whole = t[t["region"] == "all"].set_index("expression")
+    cols = ["kind", "normal_correlation", "wrinkle_normal_correlation", "wrinkle_normal_gain",
+            "truth_normal_change_deg", "neutral_error_deg"]  # fmt: skip
+    print(whole[cols].round(3).to_string())
+    assert set(whole.index) >= set(EXPRESSIONS) and (whole["kind"] == "novel").sum() == 2
+    scanned = whole.loc[list(EXPRESSIONS)]
+    assert (scanned["truth_normal_change_deg"] > 0.3).all(), scanned
+    assert scanned["wrinkle_normal_correlation"].median() >= FIDELITY_CORRELATION, scanned
+    assert scanned["wrinkle_normal_gain"].between(*FIDELITY_GAIN).all(), scanned
+    # against truth - base, which also holds the pipeline neutral's own error
+    assert scanned["normal_correlation"].median() >= 0.6, scanned
+    assert (pipeline / "results/fidelity/id000.png").is_file()

@@ -88,7 +88,7 @@ def lab(ict_model, ict_path, tmp_path_factory):
         "scans:\n  source: lab\n  texture_size: 64\n"
         "render_shards:\n  count: 1\n  images_per_shard: 2\n  variants: [base, full]\n"
         "render:\n  resolution: 32\n  samples: 1\n"
-        "showcase:\n  enabled: false\nevaluate:\n  enabled: false\n"
+        "showcase:\n  enabled: false\nfidelity:\n  enabled: false\nevaluate:\n  enabled: false\n"
     )
     return work, model, rng
 

@@ -417,3 +417,31 @@ def test_scan_atlas_bakes_back_to_truth(which, demo_model, request, tmp_path):
     # the neutral's measured surface comes back to a small share of the relief's spread
     err = (bn - raw[..., 0])[cn]
     assert err.std() <= 0.25 * raw[..., 0][cn].std(), (err.std(), raw[..., 0][cn].std())
+
+
+def test_expression_truth_is_the_scans_truth_and_new_mixes_have_their_own(demo_lib, demo_model):
+    """For a scanned expression the in-memory truth equals the scan's ``truth/`` files; a mix no
+    scan holds gets furrows where its own mesh compresses."""
+    from stages.facemodel.expressions import NOVEL_EXPRESSIONS
+    from stages.simulate.expression_truth import expression_truth
+
+    root, manifest = demo_lib
+    kw = {"seed": 7, "identity_index": 0, "texture_size": SIZE}
+    truth = expression_truth(demo_model, manifest["expressions"]["frown"], **kw)
+    np.testing.assert_array_equal(
+        truth.vertices, np.load(root / "truth" / "frown" / "vertices.npy")
+    )
+    for tile in demo_model.skin_tiles:
+        for kind, ours in (("albedo", truth.albedo), ("displacement", truth.displacement)):
+            stored = read_image(root / "truth" / "frown" / f"{kind}.{tile}.exr")
+            ours = np.asarray(ours[tile], np.float32).reshape(stored.shape)
+            half = ours.astype(np.float16).astype(np.float32)
+            assert np.array_equal(stored, half) or np.array_equal(stored, ours), (kind, tile)
+    # a novel mix: the furrows' depth follows its compression, and it differs from the frown
+    novel = expression_truth(demo_model, NOVEL_EXPRESSIONS["brow_raise_smile"], **kw)
+    tile = demo_model.skin_tiles[0]
+    change = novel.displacement[tile] - novel.neutral_displacement[tile]
+    # furrows are valleys (cm); stretched skin only gets shallower pores
+    assert change.min() < -0.01 and change.max() < 0.1 * -change.min()
+    assert not np.allclose(change, truth.displacement[tile] - truth.neutral_displacement[tile])
+    assert (novel.tension > 0.05).any()

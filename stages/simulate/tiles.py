@@ -173,8 +173,8 @@ def identity_skin(
     ----------
     model : FaceModel
     identity : str
-    root : str
-        The identity's partial folder.
+    root : str or None
+        The identity's partial folder (None: nothing is written).
     seed, index : int
     expressions : dict
         The posed expressions (counted in the progress line).
@@ -189,9 +189,10 @@ def identity_skin(
     person = sample_identity(model, seed, index)
     tiles = list(model.skin_tiles)
     neutral_v = model.vertices(identity=person.coefficients)
-    write_json(
-        os.path.join(root, "truth", "identity.json"), {"identity": identity, **person.to_json()}
-    )
+    if root is not None:
+        write_json(
+            os.path.join(root, "truth", "identity.json"), {"identity": identity, **person.to_json()}
+        )
     progress(
         f"{identity}: age {person.age:.0f}, tone {np.round(person.tone, 3).tolist()}, "
         f"{len(expressions)} expressions, {size} px, tiles {tiles}"

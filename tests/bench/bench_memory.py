@@ -1,7 +1,7 @@
 """Benchmark: peak memory of a registration and a render shard as their inputs grow.
 
 Run by hand (not part of the test suite); prints the figures the cluster memory requests of
-``workflow/rules/common.smk`` are sized from:
+``workflow/rules/resources.smk`` are sized from:
 
     .venv/bin/python tests/bench/bench_memory.py [--scan-sizes 1024 4096 8192]
         [--resolutions 256 512 1024] [--images 1 3]

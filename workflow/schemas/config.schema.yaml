@@ -458,6 +458,28 @@ properties:
         maximum: 4096
         default: 16
         description: Cycles samples per render.
+  fidelity:
+    type: object
+    description: >
+      Render-space truth (results/fidelity/): for every simulated identity with expression
+      scans, its scanned expressions and novel ones no scan holds, each rendered as base,
+      full (the pipeline's wrinkle maps) and truth (the simulator's textures for that mesh),
+      with the change metrics of stages.evaluate.fidelity in results/fidelity/fidelity.csv.
+    additionalProperties: false
+    default: {}
+    properties:
+      enabled:
+        type: boolean
+        default: true
+        description: Make it as part of `all` (needs render_shards.enabled).
+      novel:
+        type: integer
+        minimum: 0
+        maximum: 8
+        default: 8
+        description: >
+          How many of the novel expressions (stages.facemodel.expressions.NOVEL_EXPRESSIONS,
+          in their order) each identity gets, beside its scanned ones.
   render:
     type: object
     additionalProperties: false

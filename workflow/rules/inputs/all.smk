@@ -14,5 +14,6 @@ def all_outputs():
         *cleaned_outputs(),
         *(wrinkle_outputs() if EXPRESSION_IDENTITIES else []),
         *render_outputs(),
+        *fidelity_outputs(),
         *evaluation_outputs(),
     ]
