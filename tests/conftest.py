@@ -192,6 +192,7 @@ LONG_FILES_FIRST = [
     "test_register.py",
     "test_simulate.py",
     "test_render.py",
+    "test_fidelity.py",
     "test_addon_parity.py",
     "test_scan_metadata.py",
     "test_bad_input.py",

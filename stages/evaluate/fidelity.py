@@ -239,11 +239,11 @@ def score_folder(folder, identity: str) -> list[dict]:
 
 
 #: How much the |full - truth| and |full - base| columns of the figure are amplified.
-DIFFERENCE_GAIN = 4.0
+DIFFERENCE_GAIN = 8.0
 
 
 def fidelity_figure(folder, out_png, size: int = 192) -> None:
-    """One row per expression: base | full | truth | 4 |full - truth| | 4 |full - base|.
+    """One row per expression: base | full | truth | 8 |full - truth| | 8 |full - base|.
 
     The differences are of the displayed (sRGB) renders, amplified by
     :data:`DIFFERENCE_GAIN`, so a wrinkle the renders miss or add shows as a bright line.
