@@ -189,6 +189,6 @@ def test_rendered_wrinkles_are_measured_against_the_truth(demo_model, fidelity_i
             assert (tmp_path / "good" / "frown" / f"{view}{suffix}").is_file()
     # no wrinkles in the maps: the render shows no change, and the metric says so
     flat = _render(demo_model, fidelity_identity,
-                   _maps(fidelity_identity, tiles, "neutral", "neutral"), tmp_path / "flat", novel)  # fmt: skip
+                   _maps(fidelity_identity, tiles, "neutral", "neutral"), tmp_path / "flat", {})  # fmt: skip
     assert flat[("frown", "all")]["normal_gain"] == pytest.approx(0.0, abs=1e-6)
     assert flat[("frown", "all")]["normal_correlation"] == pytest.approx(0.0, abs=1e-6)

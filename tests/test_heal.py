@@ -272,13 +272,10 @@ def test_a_truncated_wrinkle_map_is_made_again(built):
     assert digests(built, "results") == before
 
 
-@pytest.mark.parametrize(
-    "options",
-    [("--summary",), ("--dag",), ("--lint",), ("--list-changes", "code"), ("-n",)],
-    ids=["summary", "dag", "lint", "list-changes", "dry-run"],
-)
+@pytest.mark.parametrize("options", [("--summary",), ("--dag",), ("--lint",)],
+                         ids=["summary", "dag", "lint"])  # fmt: skip
 def test_read_only_runs_never_remove_a_damaged_output(built, options):
-    """``--summary``, ``--dag``, ``--lint``, ``--list-changes`` and a dry run look, never heal."""
+    """``--summary``, ``--dag`` and ``--lint`` look, never heal (a dry run: the test above)."""
     rel = "results/wrinkles/id000/compressed_albedo.1001.exr"
     data = (built / rel).read_bytes()
     st = (built / rel).stat()

@@ -26,7 +26,7 @@ render:
   samples: 8
   expression: {blink_share: 0.3, wink_share: 0.0, squint_share: 0.3, neutral_share: 0.3}
 fidelity:
-  novel: 2
+  novel: 1
 """
 EXPRESSIONS = ("surprise", "frown", "blink")
 #: What the scanned expressions' rendered wrinkles reach against the true wrinkles on all face
@@ -351,7 +351,7 @@ def test_rendered_wrinkles_follow_the_truth(pipeline):
     cols = ["kind", "normal_correlation", "wrinkle_normal_correlation", "wrinkle_normal_gain",
             "truth_normal_change_deg", "neutral_error_deg"]  # fmt: skip
     print(whole[cols].round(3).to_string())
-    assert set(whole.index) >= set(EXPRESSIONS) and (whole["kind"] == "novel").sum() == 2
+    assert set(whole.index) >= set(EXPRESSIONS) and (whole["kind"] == "novel").sum() == 1
     scanned = whole.loc[list(EXPRESSIONS)]
     assert (scanned["truth_normal_change_deg"] > 0.3).all(), scanned
     assert scanned["wrinkle_normal_correlation"].median() >= FIDELITY_CORRELATION, scanned

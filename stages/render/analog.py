@@ -50,16 +50,11 @@ from stages.render.config import (
     available_hdris,
     resolve_config,
 )
-from stages.render.images import ImageSpec
-from stages.render.job import RenderJob, settings_of
+from stages.render.job import RenderJob, StagedTextures, settings_of
 from stages.render.outputs import write_tables
 from stages.render.resume import partial_path
 from stages.render.sampling import (
-    head_transform,
-    intrinsics,
-    look_at_camera,
     sample_params,
-    world_to_camera,
 )
 from stages.render.textures import check_textures
 from stages.simulate.truth import read_manifest, truth_paths
@@ -303,26 +298,12 @@ def _analog_specs(job: RenderJob, scans_dir: Path, plan, textures, hdris, seed):
         if identity not in rest_cache:
             rest_cache[identity] = _vertices(scans_dir / identity, "neutral", model.n_vertices)
         deformed = _vertices(scans_dir / identity, scan, model.n_vertices)
-        rot, centre = head_transform(model, rest_cache[identity], p)
-        comp, expa = job.tension.weights(rest_cache[identity], deformed)
-        cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
-        yield ImageSpec(
-            stem=f"{k:06d}",
-            texture_key=(identity, scan),
-            textures=textures[(identity, scan)],
-            stage_dir=os.path.join(job.stage, identity, scan),
-            world=(deformed - centre) @ rot.T,
-            compression=comp,
-            expansion=expa,
-            camera_matrix=cam,
-            world_to_camera=world_to_camera(cam),
-            K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),
-            focal_length=p["focal_length"],
-            hdri=hdris[p["hdri"]],
-            hdri_rotation=p["hdri_rotation"],
-            hdri_strength=p["hdri_strength"],
-            render_seed=p["render_seed"],
-            info={"identity": identity, "scan": scan, "state": state, "view": view, "params": p},
+        staged = StagedTextures(
+            (identity, scan), textures[(identity, scan)], os.path.join(job.stage, identity, scan)
+        )
+        info = {"identity": identity, "scan": scan, "state": state, "view": view, "params": p}
+        yield job.posed_spec(
+            p, rest_cache[identity], deformed, staged, stem=f"{k:06d}", info=info, hdris=hdris
         )
 
 

@@ -39,17 +39,11 @@ import zlib
 from stages.errors import InputError
 from stages.imageio import write_image
 from stages.io import write_text
-from stages.render.config import TEXTURE_KINDS, available_hdris
-from stages.render.images import ImageSpec, render_images
-from stages.render.job import RenderJob
+from stages.render.config import TEXTURE_KINDS
+from stages.render.images import render_images
+from stages.render.job import RenderJob, StagedTextures
 from stages.render.resume import partial_path, replace_dir
-from stages.render.sampling import (
-    head_transform,
-    intrinsics,
-    look_at_camera,
-    sample_params,
-    world_to_camera,
-)
+from stages.render.sampling import sample_params
 from stages.render.textures import check_textures
 from stages.simulate.expression_truth import IdentityTruth
 from stages.simulate.truth import read_manifest
@@ -109,29 +103,11 @@ def _stage_maps(albedo: dict, displacement: dict, folder: str, tiles) -> dict:
 
 def _spec(job: RenderJob, plan: FidelityPlan, name: str, truth, textures, stage: str):
     """The :class:`~stages.render.images.ImageSpec` of one expression (the identity's view)."""
-    model, cfg = job.model, job.cfg
     key = zlib.crc32(f"fidelity/{plan.identity}".encode())
-    p = sample_params(model, [plan.identity], key, plan.seed, cfg)
-    rot, centre = head_transform(model, truth.neutral_vertices, p)
-    comp, expa = job.tension.weights(truth.neutral_vertices, truth.vertices)
-    cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
-    return ImageSpec(
-        stem=name,
-        texture_key=("own", plan.identity),
-        textures=textures,
-        stage_dir=stage,
-        world=(truth.vertices - centre) @ rot.T,
-        compression=comp,
-        expansion=expa,
-        camera_matrix=cam,
-        world_to_camera=world_to_camera(cam),
-        K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),
-        focal_length=p["focal_length"],
-        hdri=available_hdris()[p["hdri"]],
-        hdri_rotation=p["hdri_rotation"],
-        hdri_strength=p["hdri_strength"],
-        render_seed=p["render_seed"],
-        info={"params": p},
+    p = sample_params(job.model, [plan.identity], key, plan.seed, job.cfg)
+    staged = StagedTextures(("own", plan.identity), textures, stage)
+    return job.posed_spec(
+        p, truth.neutral_vertices, truth.vertices, staged, stem=name, info={"params": p}
     )
 
 

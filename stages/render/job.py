@@ -21,11 +21,23 @@ from __future__ import annotations
 
 import os
 import shutil
+from typing import NamedTuple
 
-from stages.render.images import ImageTension, RenderClock, render_images
+from stages.render.config import available_hdris
+from stages.render.images import ImageSpec, ImageTension, RenderClock, render_images
 from stages.render.outputs import IMAGE_OUTPUTS
 from stages.render.resume import partial_dirs, replace_dir
+from stages.render.sampling import head_transform, intrinsics, look_at_camera, world_to_camera
 from stages.render.scene import build_scene
+
+
+class StagedTextures(NamedTuple):
+    """One image's textures: ``maps`` (kind -> {tile: path}), linked into ``folder`` when the
+    image's ``key`` differs from the image before it."""
+
+    key: object
+    maps: dict
+    folder: str
 
 
 def settings_of(cls, settings, fields: dict, what: str):
@@ -110,6 +122,39 @@ class RenderJob:
         """A :class:`~stages.render.images.RenderClock` of ``total`` renders, started now."""
         self.clock = RenderClock(total)
         return self.clock
+
+    def posed_spec(self, params: dict, rest, deformed, textures: StagedTextures, *, stem: str,
+                   info: dict, hdris: dict | None = None) -> ImageSpec:  # fmt: skip
+        """The :class:`~stages.render.images.ImageSpec` of a mesh of the model's topology.
+
+        ``deformed`` (V, 3) is posed, framed and lit as ``params``
+        (:func:`~stages.render.sampling.sample_params`) draws, its tension weights taken
+        against ``rest``, the identity's neutral; ``hdris`` (name -> file) defaults to
+        :func:`~stages.render.config.available_hdris`.
+        """
+        model, cfg, p = self.model, self.cfg, params
+        rot, centre = head_transform(model, rest, p)
+        comp, expa = self.tension.weights(rest, deformed)
+        cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
+        hdris = available_hdris() if hdris is None else hdris
+        return ImageSpec(
+            stem=stem,
+            texture_key=textures.key,
+            textures=textures.maps,
+            stage_dir=textures.folder,
+            world=(deformed - centre) @ rot.T,
+            compression=comp,
+            expansion=expa,
+            camera_matrix=cam,
+            world_to_camera=world_to_camera(cam),
+            K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),
+            focal_length=p["focal_length"],
+            hdri=hdris[p["hdri"]],
+            hdri_rotation=p["hdri_rotation"],
+            hdri_strength=p["hdri_strength"],
+            render_seed=p["render_seed"],
+            info=info,
+        )
 
     def render(self, specs, *, outputs=IMAGE_OUTPUTS, describe, progress=print, kept=None):
         """:func:`~stages.render.images.render_images` of ``specs`` into :attr:`folders`."""
