@@ -180,14 +180,20 @@ def _runs_dag(func, depth: int = 0) -> bool:
     return found
 
 
-#: The test files that take longest (pytest --durations=0 on 2 cores), longest first; the
-#: SLURM tests lead, as they mostly wait on the cluster while the other worker computes.
+#: The test files that take longest (on 2 cores), longest first: those that run Snakemake DAGs
+#: (a job each of their tests, or a whole small pipeline), then the longest of the fast tier.
 LONG_FILES_FIRST = [
-    "test_slurm.py",
+    "test_evaluate_workflow.py",
+    "test_config_errors.py",
     "test_workflow.py",
     "test_faults.py",
     "test_pipeline_truth.py",
     "test_heal.py",
+    "test_real_library.py",
+    "test_mixed_library.py",
+    "test_bad_neutrals_run.py",
+    "test_slurm.py",
+    "test_paper_scale.py",
     "test_register_gate.py",
     "test_register.py",
     "test_simulate.py",

@@ -423,11 +423,12 @@ def test_expression_truth_is_the_scans_truth_and_new_mixes_have_their_own(demo_l
     """For a scanned expression the in-memory truth equals the scan's ``truth/`` files; a mix no
     scan holds gets furrows where its own mesh compresses."""
     from stages.facemodel.expressions import NOVEL_EXPRESSIONS
-    from stages.simulate.expression_truth import expression_truth
+    from stages.simulate.expression_truth import IdentityTruth, expression_truth
 
     root, manifest = demo_lib
     kw = {"seed": 7, "identity_index": 0, "texture_size": SIZE}
     truth = expression_truth(demo_model, manifest["expressions"]["frown"], **kw)
+    person = IdentityTruth(demo_model, **kw)
     np.testing.assert_array_equal(
         truth.vertices, np.load(root / "truth" / "frown" / "vertices.npy")
     )
@@ -438,7 +439,7 @@ def test_expression_truth_is_the_scans_truth_and_new_mixes_have_their_own(demo_l
             half = ours.astype(np.float16).astype(np.float32)
             assert np.array_equal(stored, half) or np.array_equal(stored, ours), (kind, tile)
     # a novel mix: the furrows' depth follows its compression, and it differs from the frown
-    novel = expression_truth(demo_model, NOVEL_EXPRESSIONS["brow_raise_smile"], **kw)
+    novel = person.expression(NOVEL_EXPRESSIONS["brow_raise_smile"])
     tile = demo_model.skin_tiles[0]
     change = novel.displacement[tile] - novel.neutral_displacement[tile]
     # furrows are valleys (cm); stretched skin only gets shallower pores
