@@ -174,10 +174,11 @@ COLUMNS = (
 
 def _view(folder: Path, view: str) -> dict:
     seg = np.rint(read_image(folder / f"{view}_seg.png")[..., 0] * 255.0).astype(np.int64)
+    srgb = read_image(folder / f"{view}.png")[..., :3]
     return {
         "normal": read_image(folder / f"{view}_normal.exr"),
-        "colour": srgb_to_linear(read_image(folder / f"{view}.png")[..., :3]),
-        "srgb": read_image(folder / f"{view}.png")[..., :3],
+        "colour": srgb_to_linear(srgb),
+        "srgb": srgb,
         "seg": seg,
     }
 

@@ -101,14 +101,10 @@ def _stage_maps(albedo: dict, displacement: dict, folder: str, tiles) -> dict:
             for k in TEXTURE_KINDS}  # fmt: skip
 
 
-def _spec(job: RenderJob, plan: FidelityPlan, name: str, truth, textures, stage: str):
-    """The :class:`~stages.render.images.ImageSpec` of one expression (the identity's view)."""
+def _view_params(job: RenderJob, plan: FidelityPlan) -> dict:
+    """The identity's one pose, camera, light and seed (:func:`~stages.render.sampling.sample_params`)."""
     key = zlib.crc32(f"fidelity/{plan.identity}".encode())
-    p = sample_params(job.model, [plan.identity], key, plan.seed, job.cfg)
-    staged = StagedTextures(("own", plan.identity), textures, stage)
-    return job.posed_spec(
-        p, truth.neutral_vertices, truth.vertices, staged, stem=name, info={"params": p}
-    )
+    return sample_params(job.model, [plan.identity], key, plan.seed, job.cfg)
 
 
 def _arrange(passes: dict, tmp: str, names) -> None:
@@ -137,7 +133,11 @@ def _render_views(job: RenderJob, plan: FidelityPlan, expression, passes: dict, 
     """
     name, truth, maps = expression
     stage = job.stage
-    own = _spec(job, plan, name, truth, maps["own"], os.path.join(stage, "own", name))
+    p = _view_params(job, plan)
+    staged = StagedTextures(("own", plan.identity), maps["own"], os.path.join(stage, "own", name))
+    own = job.posed_spec(
+        p, truth.neutral_vertices, truth.vertices, staged, stem=name, info={"params": p}
+    )
 
     def describe(i, spec, variant, seconds):
         view = spec.texture_key[0] if spec.texture_key[0] != "own" else variant
