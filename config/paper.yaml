@@ -18,5 +18,8 @@ render_shards:
   variants: [base, albedo_only, displacement_only, full]
 
 render:
+  # face-framed 512 px images, as face-crop training sets are (docs/fidelity.md, "Framing"):
+  # 0.33-0.38 mm per pixel at the face centre, where the wrinkles' normal change is resolved
   resolution: 512
+  framing: {mode: face}
   samples: 16

@@ -36,7 +36,7 @@ from stages.plan import (
 )
 from stages.register.gate import check_gate, check_on_fail
 from stages.register.params import check_params
-from stages.render.config import resolve_config
+from stages.render.config import resolve_config, with_overrides
 
 #: Names of :mod:`stages.plan` and :mod:`stages.library` that the rules and tests import from
 #: here.
@@ -187,3 +187,8 @@ def check_config(config: dict) -> None:
             resolve_config(config["render"])
         except (TypeError, ValueError) as exc:
             raise InputError(f"config render: {exc}") from None
+        for name, overrides in config.get("fidelity", {}).get("framings", {}).items():
+            try:
+                resolve_config(with_overrides(config["render"], overrides))
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"config fidelity.framings.{name}: {exc}") from None

@@ -63,6 +63,7 @@ IDENTITY = "{identity}"
 SCAN = "{expression}"
 TILE = "{tile}"
 VARIANT = "{variant}"
+FRAMING = "{framing}"
 SHARD = "{scatteritem}"
 
 #: The four wrinkle maps of an identity, in manifest order:
@@ -190,14 +191,14 @@ def report(name: str) -> str:
     return os.path.join(REPORT, name)
 
 
-def fidelity(identity: str) -> str:
-    """One identity's render-space truth folder (``base``, ``full``, ``truth`` per expression)."""
-    return os.path.join(FIDELITY, identity)
+def fidelity(framing: str, identity: str) -> str:
+    """One identity's render-space truth folder at one framing (views per expression)."""
+    return os.path.join(FIDELITY, framing, identity)
 
 
-def fidelity_figure(identity: str) -> str:
-    """One identity's fidelity figure: base | full | truth | differences, per expression."""
-    return os.path.join(FIDELITY, f"{identity}.png")
+def fidelity_figure(framing: str, identity: str) -> str:
+    """One identity's fidelity figure at one framing: base | full | truth | differences."""
+    return os.path.join(FIDELITY, framing, f"{identity}.png")
 
 
 def render_shard(variant: str, item: str) -> str:

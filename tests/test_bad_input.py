@@ -491,6 +491,11 @@ def _config_showcase_shape_missing(c):
                       showcase={"expressions": ["blink", "surprise"]}), "browInnerUp_L")  # fmt: skip
 
 
+def _config_fidelity_framing(c):
+    framings = {"own": {}, "close": {"framing": {"mode": "crop"}}}
+    return (*c.config(fidelity={"framings": framings}), "crop")
+
+
 def _config_duplicate_expression(c):
     return (*c.config(scans={"expressions": ["smile", "smile"]}), "smile")
 
@@ -601,6 +606,9 @@ CASES = [
     Case("config-showcase-shape", "config", "showcase surprise needs shapes the model lacks",
          r"showcase\.expressions: 'surprise' needs shape\(s\) browInnerUp_L",
          _config_showcase_shape_missing),
+    Case("config-fidelity-framing", "config", "a fidelity framing with an unknown framing mode",
+         r"config fidelity\.framings\.close: render config framing\.mode must be head or face",
+         _config_fidelity_framing),
     Case("config-duplicate-expression", "config", "scans.expressions lists smile twice",
          r"scans\.expressions lists 'smile' twice", _config_duplicate_expression),
     Case("config-unknown-shape", "config", "posed expression uses an unknown model shape",

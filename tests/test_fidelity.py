@@ -183,10 +183,13 @@ def test_rendered_wrinkles_are_measured_against_the_truth(demo_model, fidelity_i
     assert frown["kind"] == "scanned" and frown["pixels"] > 500
     assert frown["truth_normal_change_deg"] > 0.5  # the true furrows turn the normals
     assert frown["normal_correlation"] > 0.5 and 0.2 < frown["normal_gain"] < 1.5, frown
+    assert 0.05 < frown["compression_at_wrinkles"] <= 1.0 and frown["mm_per_pixel"] > 0
+    assert frown["compression_at_wrinkles"] > frown["compression_mean"]  # wrinkles compress
     assert good[("squint_sneer", "all")]["kind"] == "novel"
     for view in ("base", "full", "truth"):
         for suffix in (".png", "_normal.exr", "_seg.png"):
             assert (tmp_path / "good" / "frown" / f"{view}{suffix}").is_file()
+    assert (tmp_path / "good" / "frown" / "weights.npz").is_file()
     # no wrinkles in the maps: the render shows no change, and the metric says so
     flat = _render(demo_model, fidelity_identity,
                    _maps(fidelity_identity, tiles, "neutral", "neutral"), tmp_path / "flat", {})  # fmt: skip

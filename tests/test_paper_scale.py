@@ -26,6 +26,24 @@ def test_paper_config_validates():
     assert shards["count"] * shards["images_per_shard"] == 100_000
 
 
+def test_production_framing_is_the_papers(demo_model):
+    """The fidelity renders' production framing is the production dataset's, face-framed at a
+    footprint that resolves the wrinkles (<= 0.4 mm per pixel at the face centre)."""
+    from stages.render.config import resolve_config, with_overrides
+    from stages.render.sampling import image_geometry, sample_params
+
+    paper = yaml.safe_load((ROOT / "config" / "paper.yaml").read_text())["render"]
+    extra = yaml.safe_load((ROOT / "config" / "fidelity-production.yaml").read_text())
+    production = extra["fidelity"]["framings"]["production"]
+    assert production == {k: paper[k] for k in ("resolution", "framing")}
+    assert extra["fidelity"]["framings"]["own"] == {}
+    cfg = resolve_config(with_overrides({"samples": 4}, production))
+    assert cfg["samples"] == 4 and cfg["framing"]["face_share"] == [0.65, 0.75]
+    mm = [image_geometry(demo_model, sample_params(demo_model, ["x"], i, 0, cfg), cfg)
+          ["mm_per_pixel"] for i in range(8)]  # fmt: skip
+    assert 0.2 < min(mm) and max(mm) <= 0.4, mm
+
+
 def test_paper_config_dry_run_plans_every_job(tmp_path):
     work = copy_workflow(tmp_path)
     proc = run_snakemake(work, "-n", "all", "--configfile", "config/paper.yaml")

@@ -27,6 +27,7 @@ render:
   expression: {blink_share: 0.3, wink_share: 0.0, squint_share: 0.3, neutral_share: 0.3}
 fidelity:
   novel: 1
+  framings: {own: {}, face: {framing: {mode: face}}}
 """
 EXPRESSIONS = ("surprise", "frown", "blink")
 #: What the scanned expressions' rendered wrinkles reach against the true wrinkles on all face
@@ -347,6 +348,22 @@ def test_rendered_wrinkles_follow_the_truth(pipeline):
     import pandas as pd
 
     t = pd.read_csv(pipeline / "results/fidelity/fidelity.csv")
+    assert set(t["framing"]) == {"own", "face"}
+    # face framing: the neutral's landmarks span the drawn face share (0.65-0.75) of the
+    # 256 px frame, so the footprint at the face centre is their width over that many pixels
+    from stages.facemodel import load
+    from stages.render.sampling import face_box_width
+    from stages.simulate import load_truth
+
+    model = load(pipeline / "results/model/face_model.npz")
+    neutral = load_truth(pipeline / "results/scans/id000", "neutral")["vertices"]
+    width_mm = 10.0 * face_box_width(model, neutral)
+    own, face = (t[(t["framing"] == f) & (t["region"] == "all")] for f in ("own", "face"))
+    share = width_mm / (256 * face["mm_per_pixel"])
+    assert share.between(0.6, 0.8).all(), (width_mm, face["mm_per_pixel"].unique())
+    assert (own["compression_mean"] > 0).all() and (own["compression_mean"] <= 1).all()
+    print(t[t["region"] == "all"].to_string())
+    t = t[t["framing"] == "own"]
     whole = t[t["region"] == "all"].set_index("expression")
     cols = ["kind", "normal_correlation", "wrinkle_normal_correlation", "wrinkle_normal_gain",
             "truth_normal_change_deg", "neutral_error_deg"]  # fmt: skip
@@ -358,4 +375,5 @@ def test_rendered_wrinkles_follow_the_truth(pipeline):
     assert scanned["wrinkle_normal_gain"].between(*FIDELITY_GAIN).all(), scanned
     # against truth - base, which also holds the pipeline neutral's own error
     assert scanned["normal_correlation"].median() >= 0.6, scanned
-    assert (pipeline / "results/fidelity/id000.png").is_file()
+    for framing in ("own", "face"):
+        assert (pipeline / "results/fidelity" / framing / "id000.png").is_file()

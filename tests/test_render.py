@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import os
@@ -16,7 +17,7 @@ from stages.errors import InputError
 from stages.facemodel.model import resample_polyline
 from stages.imageio import read_image, write_image
 from stages.render.outputs import segmentation
-from stages.render.sampling import image_geometry, vertex_normals
+from stages.render.sampling import image_geometry, project, vertex_normals
 
 #: Class ids by name (the one class table).
 ID = R.SEGMENTATION_IDS
@@ -210,6 +211,38 @@ def test_sampling_is_deterministic_and_varied(demo_model):
     assert lo <= min(f) < max(f) <= hi
 
 
+def test_face_framing_fills_its_share_of_the_frame(demo_model):
+    """Face framing: the 68 landmarks span the drawn share of a frontal frame's width; the
+    footprint is distance / focal length in pixels; head framing draws the distance as before."""
+    still = {"head_pose": {k: [0.0, 0.0] for k in ("yaw", "pitch", "roll")},
+             "camera": {"yaw": [0.0, 0.0], "pitch": [0.0, 0.0]}, "resolution": 320}  # fmt: skip
+    head = R.resolve_config(still)
+    face = R.resolve_config({**still, "framing": {"mode": "face", "face_share": [0.5, 0.8]}})
+    shares = []
+    for i in range(6):
+        ph, pf = (R.sample_params(demo_model, ["x"], i, 2, c) for c in (head, face))
+        assert "face_share" not in ph and 0.5 <= pf["face_share"] <= 0.8
+        assert {k: str(v) for k, v in ph.items()} == {
+            k: str(v) for k, v in pf.items() if k != "face_share"
+        }  # the other draws do not move
+        gh, gf = image_geometry(demo_model, ph, head), image_geometry(demo_model, pf, face)
+        assert gh["camera_distance"] == ph["camera_distance"]
+        for g in (gh, gf):
+            assert g["mm_per_pixel"] == pytest.approx(10 * g["camera_distance"] / g["K"][0, 0])
+        uv, _, _ = project(gf["world"][demo_model.landmarks], gf["world_to_camera"], gf["K"])
+        shares.append((np.ptp(uv[:, 0]) / 320, pf["face_share"]))
+    measured, drawn = np.array(shares).T
+    # exact for the neutral; the sampled expression moves the landmarks a little
+    assert np.all(np.abs(measured / drawn - 1) < 0.03), shares
+
+
+def test_framing_is_validated():
+    with pytest.raises(InputError, match="framing.mode must be head or face"):
+        R.resolve_config({"framing": {"mode": "crop"}})
+    with pytest.raises(InputError, match="framing.face_share"):
+        R.resolve_config({"framing": {"face_share": [0.9, 0.5]}})
+
+
 def _aperture_2d(truth, side):
     up = resample_polyline(np.asarray(truth["eyelids"][f"upper_{side}"]["points"]), 9)
     lo = resample_polyline(np.asarray(truth["eyelids"][f"lower_{side}"]["points"]), 9)
@@ -368,6 +401,13 @@ def test_shard_exrs_are_named_data_with_units(demo_shard):
     assert manifest["classes"] == {str(k): n for k, n in R.SEGMENTATION_CLASSES.items()}
     assert "subject's own left" in manifest["class_sides"]
     assert manifest["device"] == "CPU" == manifest["config"]["device"] == res["device"]
+    framing = manifest["framing"]
+    assert framing["mode"] == "head" and "footprint on the skin" in framing["about"]
+    lo, mid, hi = framing["mm_per_pixel"]
+    assert 0 < lo <= mid <= hi and 0 < framing["face_box_share"][0] < 1
+    with open(d / "metadata.csv", newline="") as fh:
+        footprints = [float(row["mm_per_pixel"]) for row in csv.DictReader(fh)]
+    assert lo == min(footprints) and max(footprints) == hi
 
 
 def test_shard_log_names_the_shard_one_way_with_eta(demo_shard):

@@ -44,6 +44,8 @@ __all__ = [
 #: Segmentation classes of face pixels: skin, brows, lips (the eyes and the mouth's inside are
 #: not skin that wrinkles).
 FACE_CLASS_IDS = tuple(SEGMENTATION_IDS[n] for n in ("skin", "left_brow", "right_brow", "lips"))
+#: Compression weights of strongly compressed pixels, and of compressed ones.
+STRONG, COMPRESSED = 0.5, 0.3
 #: Region names, in the order a pixel claimed by two is given to the first.
 REGIONS = ("glabella", "periorbital", "forehead", "mouth", "cheeks")
 
@@ -162,9 +164,15 @@ def face_regions(landmarks: np.ndarray, face: np.ndarray) -> dict[str, np.ndarra
 #: ``normal_*`` and ``colour_*`` compare full - base with truth - base (the change the user's
 #: renders should show); ``wrinkle_*`` compare it with truth - true_neutral (the true wrinkles
 #: alone, without what the pipeline's neutral differs from the true one, which
-#: ``neutral_error_deg`` measures).
+#: ``neutral_error_deg`` measures). ``compression_mean`` is the mean compression weight of the
+#: tension blend on the region's pixels, ``compression_at_wrinkles`` that mean weighted by the
+#: true wrinkles' squared normal change (the gain the blend gives a perfect wrinkle map);
+#: ``strong_share`` the share of the region's pixels at a weight >= :data:`STRONG`,
+#: ``compressed_normal_change_deg`` the mean full - base normal change on its pixels at a weight
+#: >= :data:`COMPRESSED`; ``mm_per_pixel`` the pixel footprint on the skin at the face centre.
 COLUMNS = (
-    "identity", "expression", "kind", "region", "pixels",
+    "framing", "identity", "expression", "kind", "region", "pixels", "mm_per_pixel",
+    "compression_mean", "compression_at_wrinkles", "strong_share", "compressed_normal_change_deg",
     "normal_correlation", "normal_gain", "wrinkle_normal_correlation", "wrinkle_normal_gain",
     "normal_change_deg", "truth_normal_change_deg", "neutral_error_deg",
     "colour_correlation", "colour_gain", "wrinkle_colour_correlation", "wrinkle_colour_gain",
@@ -196,15 +204,37 @@ def score_expression(folder, identity: str, expression: str, kind: str) -> list[
     ``all`` first.
 
     Face pixels are those face pixels in every view's segmentation; the regions come from the
-    projected landmarks (``landmarks.json``).
+    projected landmarks (``landmarks.json``); the compression weights from ``weights.npz``.
     """
     folder = Path(folder)
     v = {name: _view(folder, name) for name in ("base", "full", "truth", "true_neutral")}
     face = np.logical_and.reduce([face_mask(x["seg"]) for x in v.values()])
     with open(folder / "landmarks.json", encoding="utf-8") as fh:
         landmarks = np.asarray(json.load(fh)["landmarks"], np.float64)
+    with np.load(folder / "weights.npz") as w:
+        compression = np.asarray(w["image"], np.float64)[..., 0]
     regions = {"all": face, **face_regions(landmarks, face)}
-    return [_row(v, mask, (identity, expression, kind, region)) for region, mask in regions.items()]
+    rows = []
+    for region, mask in regions.items():
+        row = _row(v, mask, (identity, expression, kind, region))
+        row["compression_mean"] = float(compression[mask].mean()) if mask.any() else np.nan
+        row["compression_at_wrinkles"] = _at_wrinkles(v, compression, mask)
+        row["strong_share"] = float(np.mean(compression[mask] >= STRONG)) if mask.any() else np.nan
+        row["compressed_normal_change_deg"] = _degrees(
+            v["full"]["normal"], v["base"]["normal"], mask & (compression >= COMPRESSED)
+        )
+        rows.append(row)
+    return rows
+
+
+def _at_wrinkles(v: dict, compression: np.ndarray, mask: np.ndarray) -> float:
+    """The compression weight where the true wrinkles are: its mean weighted by the squared
+    normal change of ``truth - true_neutral``. The gain the tension blend gives a perfect
+    wrinkle map (``neutral + c (compressed - neutral)`` renders ``c`` times its wrinkles)."""
+    d = v["truth"]["normal"][mask] - v["true_neutral"]["normal"][mask]
+    energy = (d * d).sum(axis=-1)
+    total = float(energy.sum())
+    return float((compression[mask] * energy).sum() / total) if total > 0 else np.nan
 
 
 def _row(v: dict, mask: np.ndarray, key: tuple) -> dict:
@@ -228,14 +258,16 @@ def _row(v: dict, mask: np.ndarray, key: tuple) -> dict:
     return row
 
 
-def score_folder(folder, identity: str) -> list[dict]:
-    """Every row of one identity's fidelity folder (its ``manifest.json`` names the expressions)."""
+def score_folder(folder, identity: str, framing: str = "own") -> list[dict]:
+    """Every row of one identity's fidelity folder (its ``manifest.json`` names the expressions
+    and their pixel footprints); ``framing`` names the folder's framing in the rows."""
     folder = Path(folder)
     with open(folder / "manifest.json", encoding="utf-8") as fh:
         manifest = json.load(fh)
     rows = []
     for e in manifest["expressions"]:
-        rows += score_expression(folder / e["expression"], identity, e["expression"], e["kind"])
+        more = score_expression(folder / e["expression"], identity, e["expression"], e["kind"])
+        rows += [{"framing": framing, "mm_per_pixel": e["mm_per_pixel"], **r} for r in more]
     return rows
 
 
@@ -243,11 +275,17 @@ def score_folder(folder, identity: str) -> list[dict]:
 DIFFERENCE_GAIN = 8.0
 
 
-def fidelity_figure(folder, out_png, size: int = 192) -> None:
+#: Largest panel side of the fidelity figure (pixels); smaller renders are shown at their size.
+FIGURE_PANEL = 320
+
+
+def fidelity_figure(folder, out_png, size: int | None = None) -> None:
     """One row per expression: base | full | truth | 8 |full - truth| | 8 |full - base|.
 
     The differences are of the displayed (sRGB) renders, amplified by
     :data:`DIFFERENCE_GAIN`, so a wrinkle the renders miss or add shows as a bright line.
+    Panels are ``size`` pixels wide, by default the renders' own width up to
+    :data:`FIGURE_PANEL` (a wrinkle a figure shrinks away is not seen).
     """
     folder = Path(folder)
     with open(folder / "manifest.json", encoding="utf-8") as fh:
@@ -256,15 +294,16 @@ def fidelity_figure(folder, out_png, size: int = 192) -> None:
     for e in expressions:
         d = folder / e["expression"]
         rgb = {v: read_image(d / f"{v}.png")[..., :3] for v in ("base", "full", "truth")}
+        side = size or min(rgb["base"].shape[1], FIGURE_PANEL)
         miss = np.clip(DIFFERENCE_GAIN * np.abs(rgb["full"] - rgb["truth"]), 0.0, 1.0)
         made = np.clip(DIFFERENCE_GAIN * np.abs(rgb["full"] - rgb["base"]), 0.0, 1.0)
         label = f"{e['expression']} ({e['kind']})"
         rows.append(
-            [(f"{label} base", panel(srgb_to_linear(rgb["base"]), size)),
-             ("full", panel(srgb_to_linear(rgb["full"]), size)),
-             ("truth", panel(srgb_to_linear(rgb["truth"]), size)),
-             (f"{DIFFERENCE_GAIN:g}x |full - truth|", panel(srgb_to_linear(miss), size)),
-             (f"{DIFFERENCE_GAIN:g}x |full - base|", panel(srgb_to_linear(made), size))]
+            [(f"{label} base", panel(srgb_to_linear(rgb["base"]), side)),
+             ("full", panel(srgb_to_linear(rgb["full"]), side)),
+             ("truth", panel(srgb_to_linear(rgb["truth"]), side)),
+             (f"{DIFFERENCE_GAIN:g}x |full - truth|", panel(srgb_to_linear(miss), side)),
+             (f"{DIFFERENCE_GAIN:g}x |full - base|", panel(srgb_to_linear(made), side))]
         )  # fmt: skip
     write_preview_png(out_png, grid(rows))
 

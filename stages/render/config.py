@@ -54,6 +54,10 @@ SEGMENTATION_IDS = {name: k for k, name in SEGMENTATION_CLASSES.items()}
 #: Parts with a class per side: part -> (the subject's left class, the subject's right class).
 SIDED_CLASSES = {"brow": ("left_brow", "right_brow"), "eye": ("left_eye", "right_eye")}
 
+#: Camera framings of ``render.framing.mode``: the whole head, or the face box filling a share of
+#: the frame width (:func:`stages.render.sampling.image_camera`).
+FRAMINGS = ("head", "face")
+
 #: Compute devices of ``render.device``.
 DEVICES = ("CPU", "GPU")
 
@@ -176,6 +180,11 @@ def resolve_config(config: dict | None) -> dict:
     _range(cfg["expression"], "weight", "expression.", low=0.0)
     _range(cfg["lighting"], "strength", "lighting.", low=0.0)
     _range(cfg["lighting"], "rotation", "lighting.")
+    if cfg["framing"]["mode"] not in FRAMINGS:
+        raise InputError(
+            f"render config framing.mode must be head or face, got {cfg['framing']['mode']!r}"
+        )
+    _range(cfg["framing"], "face_share", "framing.", low=1e-6)
     shares = [float(cfg["expression"][k]) for k in ("blink_share", "wink_share", "squint_share")]
     shares.append(float(cfg["expression"]["neutral_share"]))
     if min(shares) < 0 or sum(shares) > 1:
@@ -191,6 +200,21 @@ def resolve_config(config: dict | None) -> dict:
         )
     cfg["lighting"]["hdris"] = hdris
     return cfg
+
+
+def with_overrides(config: dict, overrides: dict | None) -> dict:
+    """``config`` (a ``render`` mapping) with the nested mapping ``overrides`` laid over it.
+
+    Mappings merge key by key (``{"framing": {"mode": "face"}}`` keeps the other framing
+    keys), every other value replaces; neither input changes.
+    """
+    out = copy.deepcopy(dict(config or {}))
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "tension":
+            out[key] = with_overrides(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def check_variants(variants) -> list:

@@ -23,7 +23,8 @@ Output (written atomically)::
     <out_dir>/<expression>/{base,full,truth,true_neutral}_normal.exr      camera-space normals
     <out_dir>/<expression>/{base,full,truth,true_neutral}_seg.png         segmentation (class ids)
     <out_dir>/<expression>/landmarks.json                    projected iBUG-68 and eyelids
-    <out_dir>/manifest.json                                  identity, seed, expressions
+    <out_dir>/<expression>/weights.npz                       the tension blend's weights
+    <out_dir>/manifest.json                                  identity, seed, expressions, framing
 
 :func:`stages.evaluate.fidelity.score_folder` measures them.
 """
@@ -54,7 +55,7 @@ __all__ = ["FidelityPlan", "VIEWS", "render_fidelity_views"]
 #: expression mesh, which tells the wrinkles' change from the pipeline neutral's own error).
 VIEWS = ("base", "full", "truth", "true_neutral")
 #: What each render writes (the normals and segmentation are the metrics' inputs).
-OUTPUTS = ("image", "normal", "segmentation", "landmarks")
+OUTPUTS = ("image", "normal", "segmentation", "landmarks", "weights")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,10 +117,11 @@ def _arrange(passes: dict, tmp: str, names) -> None:
                 os.replace(
                     os.path.join(folder, name + suffix), os.path.join(tmp, name, view + suffix)
                 )
-        os.replace(
-            os.path.join(passes["base"], f"{name}_landmarks.json"),
-            os.path.join(tmp, name, "landmarks.json"),
-        )
+        for suffix, target in (
+            ("_landmarks.json", "landmarks.json"),
+            ("_weights.npz", "weights.npz"),
+        ):
+            os.replace(os.path.join(passes["base"], name + suffix), os.path.join(tmp, name, target))
     for folder in passes.values():
         shutil.rmtree(folder)
 
@@ -129,7 +131,8 @@ def _render_views(job: RenderJob, plan: FidelityPlan, expression, passes: dict, 
     """Render one expression's views into ``passes`` (view -> folder).
 
     ``expression`` is ``(name, truth, maps)`` with ``maps`` the staged textures of ``own`` (the
-    pipeline's), ``truth`` and ``true_neutral``.
+    pipeline's), ``truth`` and ``true_neutral``. Returns the view's pixel footprint (mm per
+    pixel at the face centre).
     """
     name, truth, maps = expression
     stage = job.stage
@@ -153,6 +156,7 @@ def _render_views(job: RenderJob, plan: FidelityPlan, expression, passes: dict, 
         )  # fmt: skip
         render_images(job.scene, job.model, [spec], {"base": passes[view]}, outputs=OUTPUTS,
                       describe=describe, progress=progress)  # fmt: skip
+    return own.info["mm_per_pixel"]
 
 
 def render_fidelity_views(model, textures: dict, plan: FidelityPlan, out_dir, *, config,
@@ -174,7 +178,7 @@ def render_fidelity_views(model, textures: dict, plan: FidelityPlan, out_dir, *,
     Returns
     -------
     list of dict
-        Per expression: ``expression``, ``kind`` and ``weights``.
+        Per expression: ``expression``, ``kind``, ``weights`` and ``mm_per_pixel``.
     """
     tiles = list(model.skin_tiles)
     check_textures({plan.identity: textures}, tiles)
@@ -196,7 +200,7 @@ def render_fidelity_views(model, textures: dict, plan: FidelityPlan, out_dir, *,
     try:
         with RenderJob(model, config, stage=stage) as job:
             job.open_scene()
-            neutral = None
+            neutral, footprint = None, {}
             for k, (name, kind, weights) in enumerate(expressions):
                 truth = person.expression(weights)
                 if neutral is None:  # the identity's true neutral maps, staged once
@@ -209,13 +213,16 @@ def render_fidelity_views(model, textures: dict, plan: FidelityPlan, out_dir, *,
                     "true_neutral": neutral,
                 }  # fmt: skip
                 label = f"fidelity {plan.identity}: {k + 1}/{len(expressions)} {name} ({kind})"
-                _render_views(job, plan, (name, truth, views), passes, label, progress)
+                footprint[name] = _render_views(job, plan, (name, truth, views), passes, label,
+                                                progress)  # fmt: skip
         _arrange(passes, tmp, [e[0] for e in expressions])
-        rows = [{"expression": n, "kind": k, "weights": w} for n, k, w in expressions]
+        rows = [{"expression": n, "kind": k, "weights": w, "mm_per_pixel": footprint[n]}
+                for n, k, w in expressions]  # fmt: skip
+        framing = {"mode": config["framing"]["mode"], "resolution": config["resolution"]}
         write_text(
             os.path.join(tmp, "manifest.json"),
-            json.dumps({"identity": plan.identity, "seed": plan.seed, "expressions": rows},
-                       indent=1, sort_keys=True) + "\n",
+            json.dumps({"identity": plan.identity, "seed": plan.seed, "expressions": rows,
+                        "framing": framing}, indent=1, sort_keys=True) + "\n",
         )  # fmt: skip
         replace_dir(tmp, out_dir)
     finally:

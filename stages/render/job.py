@@ -27,7 +27,7 @@ from stages.render.config import available_hdris
 from stages.render.images import ImageSpec, ImageTension, RenderClock, render_images
 from stages.render.outputs import IMAGE_OUTPUTS
 from stages.render.resume import partial_dirs, replace_dir
-from stages.render.sampling import head_transform, intrinsics, look_at_camera, world_to_camera
+from stages.render.sampling import framing_info, head_transform, image_camera
 from stages.render.scene import build_scene
 
 
@@ -135,7 +135,7 @@ class RenderJob:
         model, cfg, p = self.model, self.cfg, params
         rot, centre = head_transform(model, rest, p)
         comp, expa = self.tension.weights(rest, deformed)
-        cam = look_at_camera(p["camera_distance"], p["camera_yaw"], p["camera_pitch"])
+        cam = image_camera(model, rest, p, cfg)
         hdris = available_hdris() if hdris is None else hdris
         return ImageSpec(
             stem=stem,
@@ -145,15 +145,15 @@ class RenderJob:
             world=(deformed - centre) @ rot.T,
             compression=comp,
             expansion=expa,
-            camera_matrix=cam,
-            world_to_camera=world_to_camera(cam),
-            K=intrinsics(p["focal_length"], cfg["camera"]["sensor_width"], cfg["resolution"]),
+            camera_matrix=cam["camera_matrix"],
+            world_to_camera=cam["world_to_camera"],
+            K=cam["K"],
             focal_length=p["focal_length"],
             hdri=hdris[p["hdri"]],
             hdri_rotation=p["hdri_rotation"],
             hdri_strength=p["hdri_strength"],
             render_seed=p["render_seed"],
-            info=info,
+            info={**info, **framing_info(cam)},
         )
 
     def render(self, specs, *, outputs=IMAGE_OUTPUTS, describe, progress=print, kept=None):

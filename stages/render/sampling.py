@@ -128,7 +128,8 @@ def sample_params(model, identity_pool, index: int, seed: int, config: dict) -> 
         ``index``, ``identity`` (str), ``identity_coeffs`` (I,), ``expression`` (X,),
         ``expression_kind``, ``head_yaw/pitch/roll`` (deg), ``camera_distance`` (cm),
         ``focal_length`` (mm), ``camera_yaw/pitch`` (deg), ``hdri``, ``hdri_rotation`` (deg),
-        ``hdri_strength``, ``render_seed`` (Cycles seed).
+        ``hdri_strength``, ``render_seed`` (Cycles seed); with face framing also
+        ``face_share`` (:func:`image_camera`).
     """
     pool = (
         [str(i) for i in range(identity_pool)]
@@ -156,6 +157,8 @@ def sample_params(model, identity_pool, index: int, seed: int, config: dict) -> 
     out["focal_length"] = _uniform(rng, cam["focal_length"])
     out["camera_yaw"] = _uniform(rng, cam["yaw"])
     out["camera_pitch"] = _uniform(rng, cam["pitch"])
+    if config["framing"]["mode"] == "face":  # its own stream: head framing draws as before
+        out["face_share"] = _uniform(_rng(seed, index, 6), config["framing"]["face_share"])
     rng = _rng(seed, index, 4)
     light = config["lighting"]
     out["hdri"] = str(light["hdris"][int(rng.integers(len(light["hdris"])))])
@@ -184,6 +187,71 @@ def look_at_camera(distance: float, yaw: float, pitch: float) -> np.ndarray:
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, back, pos
     return m
+
+
+def face_box_width(model, rest: np.ndarray, distance: float | None = None) -> float:
+    """Width (model units) of the 68 landmarks of a neutral mesh seen from the front.
+
+    With ``distance`` (from the face centre, model units) the width in perspective: the
+    landmarks' x extent on the plane of the face centre as a camera at that distance projects
+    it (landmarks behind the centre, such as the jaw's, look narrower); without, their x extent.
+    """
+    p = rest[model.landmarks] - head_centre(model, rest)
+    if distance is None:
+        return float(np.ptp(p[:, 0]))
+    x = p[:, 0] * distance / (distance - p[:, 2])
+    return float(np.ptp(x))
+
+
+def framed_distance(model, rest: np.ndarray, share: float, lens: float) -> float:
+    """Camera distance at which the neutral's landmarks span ``share`` of the frame width.
+
+    ``lens`` is the focal length over the sensor width. The distance ``d`` solves
+    ``lens * face_box_width(d) / d = share`` for a frontal camera aimed at the face centre
+    (fixed-point iterations from the orthographic width; a few suffice, the perspective
+    correction being a few percent).
+    """
+    d = lens * face_box_width(model, rest) / share
+    for _ in range(8):
+        d = lens * face_box_width(model, rest, d) / share
+    return float(d)
+
+
+def image_camera(model, rest: np.ndarray, params: dict, config: dict) -> dict:
+    """Camera of one image, framed as ``config["framing"]`` says.
+
+    ``head`` framing places the camera at the drawn ``camera_distance``; ``face`` framing at
+    the distance where the landmarks of ``rest`` (the identity's neutral) span the drawn
+    ``face_share`` of the frame width in a frontal view (:func:`framed_distance`). The pixel footprint on the skin at the face
+    centre is ``distance / f_px`` (``f_px`` the focal length in pixels).
+
+    Returns
+    -------
+    dict
+        ``camera_distance`` (model units, cm), ``mm_per_pixel``, ``camera_matrix`` (4, 4)
+        Blender camera, ``world_to_camera`` (4, 4) OpenCV, ``K`` (3, 3).
+    """
+    focal, sensor = params["focal_length"], config["camera"]["sensor_width"]
+    distance = params["camera_distance"]
+    if config["framing"]["mode"] == "face":
+        distance = framed_distance(model, rest, params["face_share"], focal / sensor)
+    cam = look_at_camera(distance, params["camera_yaw"], params["camera_pitch"])
+    K = intrinsics(focal, sensor, config["resolution"])
+    return {
+        "camera_distance": float(distance),
+        "mm_per_pixel": float(10.0 * distance / K[0, 0]),
+        "camera_matrix": cam,
+        "world_to_camera": world_to_camera(cam),
+        "K": K,
+    }
+
+
+def framing_info(camera: dict) -> dict:
+    """The framing of an :func:`image_camera` for an image's metadata: distance, footprint."""
+    return {
+        "camera_distance": camera["camera_distance"],
+        "mm_per_pixel": round(camera["mm_per_pixel"], 4),
+    }
 
 
 def world_to_camera(camera_matrix: np.ndarray) -> np.ndarray:
@@ -224,6 +292,12 @@ def project(points_world: np.ndarray, w2c: np.ndarray, K: np.ndarray):
     return uv, z, cam
 
 
+def head_centre(model, neutral: np.ndarray) -> np.ndarray:
+    """(3,) model-space face centre of a neutral mesh: the mean of its face region."""
+    face = model.regions["face"]
+    return neutral[face].mean(axis=0) if face.any() else neutral.mean(axis=0)
+
+
 def head_transform(model, neutral: np.ndarray, params: dict):
     """Rotation and centre that place a model-space mesh in the world.
 
@@ -238,8 +312,7 @@ def head_transform(model, neutral: np.ndarray, params: dict):
     rotation : (3, 3) model -> world rotation (``MODEL_TO_WORLD @ R_head``)
     centre : (3,) model-space face centre (mean of the face region of ``neutral``)
     """
-    face = model.regions["face"]
-    centre = neutral[face].mean(axis=0) if face.any() else neutral.mean(axis=0)
+    centre = head_centre(model, neutral)
     r = MODEL_TO_WORLD @ rotation_xyz(params["head_pitch"], params["head_yaw"], params["head_roll"])
     return r, centre
 
@@ -251,20 +324,16 @@ def image_geometry(model, params: dict, config: dict) -> dict:
     -------
     dict
         ``rest`` (V, 3) the identity's neutral and ``deformed`` (V, 3) its expression (model
-        space); ``world`` (V, 3) the deformed mesh in the world; ``camera_matrix`` (4, 4)
-        Blender camera; ``world_to_camera`` (4, 4) OpenCV; ``K`` (3, 3).
+        space); ``world`` (V, 3) the deformed mesh in the world; and the camera of
+        :func:`image_camera` (``camera_matrix``, ``world_to_camera``, ``K``,
+        ``camera_distance``, ``mm_per_pixel``).
     """
     rest = model.vertices(identity=params["identity_coeffs"])
     deformed = model.vertices(identity=params["identity_coeffs"], expression=params["expression"])
     rot, centre = head_transform(model, rest, params)
-    cam = look_at_camera(params["camera_distance"], params["camera_yaw"], params["camera_pitch"])
     return {
         "rest": rest,
         "deformed": deformed,
         "world": (deformed - centre) @ rot.T,
-        "camera_matrix": cam,
-        "world_to_camera": world_to_camera(cam),
-        "K": intrinsics(
-            params["focal_length"], config["camera"]["sensor_width"], config["resolution"]
-        ),
+        **image_camera(model, rest, params, config),
     }

@@ -50,8 +50,9 @@ from stages.render.images import ImageSpec
 from stages.render.job import RenderJob, settings_of
 from stages.render.outputs import write_tables
 from stages.render.resume import remove_stale_partials, reuse_intact
-from stages.render.sampling import image_geometry, sample_params
+from stages.render.sampling import framing_info, image_geometry, sample_params
 from stages.render.textures import check_textures
+from stages.render.truth import face_box_share
 
 #: The variants a shard renders by default (keys of :data:`~stages.render.config.VARIANTS`).
 DEFAULT_VARIANTS = ("base", "albedo_only", "displacement_only", "full")
@@ -271,7 +272,7 @@ def _shard_specs(job: RenderJob, plan: ShardPlan, textures: dict, hdri_paths: di
             hdri_rotation=p["hdri_rotation"],
             hdri_strength=p["hdri_strength"],
             render_seed=p["render_seed"],
-            info=p,
+            info={**p, **framing_info(g)},
         )
 
 
@@ -302,7 +303,7 @@ def _render_images(job: RenderJob, plan: ShardPlan, textures, hdri_paths, kept, 
     ]
     for v in variants:
         table = [{"variant": v, "image": f"{stem}.png", **row} for stem, row in rows]
-        manifest = _shard_manifest(job, plan, v)
+        manifest = {**_shard_manifest(job, plan, v), "framing": _framing_summary(job.cfg, rows)}
         write_tables(
             job.folders[v], table, done["rgb"][v], job.cfg["contact_sheet_columns"], manifest
         )
@@ -332,6 +333,23 @@ def _shard_manifest(job: RenderJob, plan: ShardPlan, variant: str) -> dict:
     }
 
 
+def _framing_summary(cfg: dict, rows: list) -> dict:
+    """The manifest's framing: mode and [min, median, max] footprint and face share of the shard."""
+
+    def spread(key):
+        values = np.array([row[key] for _, row in rows], float)
+        return [round(float(f(values)), 4) for f in (np.min, np.median, np.max)]
+
+    return {
+        "mode": cfg["framing"]["mode"],
+        "mm_per_pixel": spread("mm_per_pixel"),
+        "face_box_share": spread("face_box_share"),
+        "about": "[min, median, max] over the shard's images; mm_per_pixel: the pixel footprint "
+        "on the skin at the face centre (camera distance / focal length in pixels); "
+        "face_box_share: the share of the frame width the 68 projected landmarks span",
+    }
+
+
 def _metadata_row(model, p: dict, truth: dict) -> dict:
     """The ``metadata.csv`` row of one image: its sampled parameters and visible landmarks."""
     row = {
@@ -340,6 +358,7 @@ def _metadata_row(model, p: dict, truth: dict) -> dict:
         if k not in ("identity_coeffs", "expression") and not isinstance(v, np.ndarray)
     }
     row["landmarks_visible"] = int(np.sum(truth["landmarks_visible"]))
+    row["face_box_share"] = face_box_share(truth)
     for name, a in zip(model.identity_names, p["identity_coeffs"], strict=True):
         row[f"id.{name}"] = float(a)
     for name, w in zip(model.expression_names, p["expression"], strict=True):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from stages.render.sampling import project
 
 EYELIDS = ("upper_L", "lower_L", "upper_R", "lower_R")
@@ -49,3 +51,10 @@ def image_truth(model, world_vertices, w2c, K, visible_fn, camera_position):
     truth["K"] = K.tolist()
     truth["world_to_camera"] = w2c.tolist()
     return truth
+
+
+def face_box_share(truth: dict) -> float:
+    """Share of the frame width the image's 68 projected landmarks span (of :func:`image_truth`)."""
+    x = np.asarray(truth["landmarks"], float)[:, 0]
+    width = 2.0 * truth["K"][0][2]
+    return round(float(x.max() - x.min()) / width, 4)

@@ -80,9 +80,23 @@ def mosaic(
     return np.vstack([np.hstack(tiles[r * cols : (r + 1) * cols]) for r in range(rows)])
 
 
-def write_mosaic(paths, labels, out_path, height: int = 256, columns: int = 4) -> None:
-    """Read the previews, build the mosaic (:func:`mosaic`), write it as PNG (atomically)."""
+def stack(top: np.ndarray, below: np.ndarray) -> np.ndarray:
+    """Two BGR images one above the other, the narrower padded with white on the right."""
+    width = max(top.shape[1], below.shape[1])
+
+    def pad(im):
+        return np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)), constant_values=255)
+
+    return np.vstack([pad(top), pad(below)])
+
+
+def write_mosaic(paths, labels, out_path, height: int = 256, columns: int = 4,
+                 below: np.ndarray | None = None) -> None:  # fmt: skip
+    """Read the previews, build the mosaic (:func:`mosaic`), write it as PNG (atomically);
+    ``below``: an image placed under the mosaic at its own size."""
     img = mosaic([_read(p) for p in paths], list(labels), height, columns)
+    if below is not None:
+        img = stack(img, below)
     with atomic_path(out_path) as tmp:
         if not cv2.imwrite(tmp, img):
             raise InputError("cannot write the figure", out_path)

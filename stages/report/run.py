@@ -11,6 +11,7 @@ import pandas as pd
 
 from stages.errors import InputError
 from stages.io import atomic_path
+from stages.report.closeup import closeup
 from stages.report.figures import write_mosaic
 from stages.report.plots import draw_ced
 from stages.report.tables import MODEL_ORDER, write_tables
@@ -139,15 +140,26 @@ def _write_ced_plots(per_model: dict, sets, out_tables) -> None:
 
 
 def _write_figures(previews: dict, out_figures: dict, progress) -> None:
-    """The figure mosaics of the previews, one per entry of ``out_figures``."""
+    """The figure mosaics of the previews, one per entry of ``out_figures``; the renders
+    figure with the close-up of its strongest-compression image below."""
     for fig, out in out_figures.items():
         paths, labels = previews.get(fig, ([], []))
+        below = _render_closeup(paths) if fig == "renders" else None
         paths = [os.path.join(p, "contact_sheet.png") if os.path.isdir(p) else p for p in paths]
         height, columns = {"renders": (384, 1), "wrinkles": (320, 1), "graft": (320, 1)}.get(
             fig, (256, 4)
         )
-        write_mosaic(paths, labels, out, height=height, columns=columns)
+        write_mosaic(paths, labels, out, height=height, columns=columns, below=below)
         progress(f"figure {fig}: {len(paths)} panels -> {out}")
+
+
+def _render_closeup(folders):
+    """The close-up under the renders figure (:func:`stages.report.closeup.closeup`) from the
+    ``base`` and ``full`` shard folders among ``folders``; None without both."""
+    by_variant = {os.path.basename(os.path.dirname(os.path.normpath(f))): f for f in folders}
+    if not {"base", "full"} <= set(by_variant):
+        return None
+    return closeup(by_variant["base"], by_variant["full"])
 
 
 def write_report(inputs: ReportInputs, out_tables, out_figures: dict, progress=print) -> None:

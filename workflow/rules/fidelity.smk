@@ -2,31 +2,32 @@ include: "inputs/fidelity.smk"
 
 
 rule fidelity:
-    """Renders one simulated identity's scanned and novel expressions as base, full and truth, and measures full against truth (fidelity/{identity}/)."""
+    """Renders one simulated identity's scanned and novel expressions as base, full and truth at one framing (fidelity/{framing}/{identity}/)."""
     input:
         model=layout.MODEL,
         scans=layout.scan_folder(layout.IDENTITY),
         textures=layout.TEXTURE_POOL,
     output:
-        directory(layout.fidelity(layout.IDENTITY)),
+        directory(layout.fidelity(layout.FRAMING, layout.IDENTITY)),
     log:
-        "logs/fidelity/{identity}.log",
+        "logs/fidelity/{framing}/{identity}.log",
     benchmark:
-        "benchmarks/fidelity/{identity}.tsv"
+        "benchmarks/fidelity/{framing}/{identity}.tsv"
     params:
         code=code_hash("fidelity"),
         novel=FIDELITY["novel"],
         seed=config["seed"],
         index=lambda wildcards: IDENTITY[wildcards.identity]["index"],
-        render=config["render"],
+        render=lambda wildcards: fidelity_render(wildcards.framing),
         tension=config["tension"],
     wildcard_constraints:
         identity=one_of(FIDELITY_IDENTITIES),
+        framing=one_of(FIDELITY_FRAMINGS),
     conda:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=render_mem(config["render"]["resolution"]),
+        mem_mb=render_mem(FIDELITY_RESOLUTION),
         runtime=runtime_request(RENDER_MINUTES),
         tmpdir=job_tmpdir("fidelity"),
     script:
@@ -36,7 +37,7 @@ rule fidelity:
 rule fidelity_table:
     """Joins every identity's fidelity rows into one table (fidelity/fidelity.csv)."""
     input:
-        [layout.fidelity(i) for i in FIDELITY_IDENTITIES],
+        [layout.fidelity(f, i) for f, i in FIDELITY_FOLDERS],
     output:
         table=report(
             layout.FIDELITY_TABLE,
@@ -45,18 +46,18 @@ rule fidelity_table:
         ),
         figures=[
             report(
-                layout.fidelity_figure(i),
+                layout.fidelity_figure(f, i),
                 caption="../report/fidelity.rst",
                 category="Wrinkles in the pixels",
-                labels={"figure": i},
+                labels={"framing": f, "figure": i},
             )
-            for i in FIDELITY_IDENTITIES
+            for f, i in FIDELITY_FOLDERS
         ],
     log:
         "logs/fidelity_table/table.log",
     params:
         code=code_hash("fidelity_table"),
-        identities=FIDELITY_IDENTITIES,
+        folders=FIDELITY_FOLDERS,
     localrule: True
     conda:
         "../../environment.yml"

@@ -480,6 +480,16 @@ properties:
         description: >
           How many of the novel expressions (stages.facemodel.expressions.NOVEL_EXPRESSIONS,
           in their order) each identity gets, beside its scanned ones.
+      framings:
+        type: object
+        minProperties: 1
+        propertyNames: {pattern: "^[A-Za-z0-9_-]+$"}
+        additionalProperties: {type: object}
+        default: {own: {}}
+        description: >
+          The framings the fidelity renders are made at: name -> render settings laid over the
+          run's render section (results/fidelity/<name>/); {} is the run's own renders.
+          config/fidelity-production.yaml adds the production dataset's framing.
   render:
     type: object
     additionalProperties: false
@@ -512,6 +522,14 @@ properties:
           levels: {type: integer, minimum: 0, maximum: 6, default: 2, description: "Subdivision levels (fixed); each level makes four times the faces."}
           scale: {type: number, default: 1.0, description: "Factor on the displacement maps (model units, cm)."}
           subdivision: {type: string, enum: [simple, catmull_clark], default: "simple", description: "simple keeps the surface on the model's faces (exact landmark and depth truth); catmull_clark smooths coarse meshes but moves the surface off the control mesh."}
+      framing:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: "How the camera frames the head."
+        properties:
+          mode: {type: string, enum: [head, face], default: "head", description: "head: the camera distance is drawn from camera.distance, the whole head in frame; face: the distance is set per image so that the face box fills face_share of the frame width, as face-crop training sets are framed."}
+          face_share: {type: array, items: {type: number, exclusiveMinimum: 0, maximum: 2}, minItems: 2, maxItems: 2, default: [0.65, 0.75], description: "face mode: [min, max] share of the frame width filled by the face box (the x extent of the 68 landmarks on the identity's neutral, seen from the front)."}
       camera:
         type: object
         additionalProperties: false

@@ -35,4 +35,7 @@ with stage_run(sm.log[0], job=sm) as progress:
         config=resolve_config(config),
         progress=progress,
     )
-    progress(f"fidelity {identity}: {len(rows)} expressions rendered -> {sm.output[0]}")
+    progress(
+        f"fidelity {sm.wildcards.framing}/{identity}: {len(rows)} expressions rendered -> "
+        f"{sm.output[0]}"
+    )

@@ -11,11 +11,11 @@ from stages.logs import stage_run  # noqa: E402
 sm = snakemake  # noqa: F821
 with stage_run(sm.log[0], job=sm) as progress:
     rows = []
-    for identity, folder, figure in zip(
-        sm.params.identities, sm.input, sm.output.figures, strict=True
+    for (framing, identity), folder, figure in zip(
+        sm.params.folders, sm.input, sm.output.figures, strict=True
     ):
-        rows += score_folder(folder, identity)
+        rows += score_folder(folder, identity, framing=framing)
         fidelity_figure(folder, figure)
-        progress(f"fidelity {identity}: figure -> {figure}")
+        progress(f"fidelity {framing}/{identity}: figure -> {figure}")
     write_table(rows, sm.output.table)
     progress(f"fidelity: {len(rows)} rows -> {sm.output.table}")
