@@ -36,6 +36,8 @@ __all__ = [
     "face_mask",
     "face_regions",
     "fidelity_figure",
+    "read_compression",
+    "read_segmentation",
     "score_expression",
     "score_folder",
     "write_table",
@@ -180,8 +182,19 @@ COLUMNS = (
 )  # fmt: skip
 
 
+def read_segmentation(path) -> np.ndarray:
+    """(H, W) int64 class ids of a render's ``_seg.png``."""
+    return np.rint(read_image(path)[..., 0] * 255.0).astype(np.int64)
+
+
+def read_compression(path) -> np.ndarray:
+    """(H, W) per-pixel compression weight of the tension blend from a render's ``_weights.npz``."""
+    with np.load(path) as w:
+        return np.asarray(w["image"], np.float64)[..., 0]
+
+
 def _view(folder: Path, view: str) -> dict:
-    seg = np.rint(read_image(folder / f"{view}_seg.png")[..., 0] * 255.0).astype(np.int64)
+    seg = read_segmentation(folder / f"{view}_seg.png")
     srgb = read_image(folder / f"{view}.png")[..., :3]
     return {
         "normal": read_image(folder / f"{view}_normal.exr"),
@@ -211,8 +224,7 @@ def score_expression(folder, identity: str, expression: str, kind: str) -> list[
     face = np.logical_and.reduce([face_mask(x["seg"]) for x in v.values()])
     with open(folder / "landmarks.json", encoding="utf-8") as fh:
         landmarks = np.asarray(json.load(fh)["landmarks"], np.float64)
-    with np.load(folder / "weights.npz") as w:
-        compression = np.asarray(w["image"], np.float64)[..., 0]
+    compression = read_compression(folder / "weights.npz")
     regions = {"all": face, **face_regions(landmarks, face)}
     rows = []
     for region, mask in regions.items():

@@ -58,6 +58,10 @@ SIDED_CLASSES = {"brow": ("left_brow", "right_brow"), "eye": ("left_eye", "right
 #: the frame width (:func:`stages.render.sampling.image_camera`).
 FRAMINGS = ("head", "face")
 
+#: Mappings of the render config that a value replaces whole, not key by key (the tension
+#: settings are one set).
+REPLACED_WHOLE = ("tension",)
+
 #: Compute devices of ``render.device``.
 DEVICES = ("CPU", "GPU")
 
@@ -102,7 +106,7 @@ def _merge(defaults: dict, values: dict, where: str) -> dict:
     for key, value in (values or {}).items():
         if key not in defaults:
             raise InputError(f"unknown render config key {where}{key!r}; known: {sorted(defaults)}")
-        if isinstance(defaults[key], dict) and key != "tension":
+        if isinstance(defaults[key], dict) and key not in REPLACED_WHOLE:
             if not isinstance(value, dict):
                 raise InputError(f"render config {where}{key} must be a mapping, got {value!r}")
             out[key] = _merge(defaults[key], value, f"{where}{key}.")
@@ -206,11 +210,12 @@ def with_overrides(config: dict, overrides: dict | None) -> dict:
     """``config`` (a ``render`` mapping) with the nested mapping ``overrides`` laid over it.
 
     Mappings merge key by key (``{"framing": {"mode": "face"}}`` keeps the other framing
-    keys), every other value replaces; neither input changes.
+    keys) as :func:`resolve_config` merges them (:data:`REPLACED_WHOLE` replace), every other
+    value replaces; neither input changes.
     """
     out = copy.deepcopy(dict(config or {}))
     for key, value in (overrides or {}).items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "tension":
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and key not in REPLACED_WHOLE:
             out[key] = with_overrides(out[key], value)
         else:
             out[key] = copy.deepcopy(value)

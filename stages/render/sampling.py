@@ -317,6 +317,13 @@ def head_transform(model, neutral: np.ndarray, params: dict):
     return r, centre
 
 
+def image_meshes(model, params: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) model-space neutral and expression mesh of one image's sampled identity."""
+    rest = model.vertices(identity=params["identity_coeffs"])
+    deformed = model.vertices(identity=params["identity_coeffs"], expression=params["expression"])
+    return rest, deformed
+
+
 def image_geometry(model, params: dict, config: dict) -> dict:
     """Meshes and camera of one image from its sampled parameters.
 
@@ -328,8 +335,7 @@ def image_geometry(model, params: dict, config: dict) -> dict:
         :func:`image_camera` (``camera_matrix``, ``world_to_camera``, ``K``,
         ``camera_distance``, ``mm_per_pixel``).
     """
-    rest = model.vertices(identity=params["identity_coeffs"])
-    deformed = model.vertices(identity=params["identity_coeffs"], expression=params["expression"])
+    rest, deformed = image_meshes(model, params)
     rot, centre = head_transform(model, rest, params)
     return {
         "rest": rest,

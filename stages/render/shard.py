@@ -46,11 +46,10 @@ from stages.render.config import (
     check_variants,
     resolve_config,
 )
-from stages.render.images import ImageSpec
-from stages.render.job import RenderJob, settings_of
+from stages.render.job import RenderJob, StagedTextures, settings_of
 from stages.render.outputs import write_tables
 from stages.render.resume import remove_stale_partials, reuse_intact
-from stages.render.sampling import framing_info, image_geometry, sample_params
+from stages.render.sampling import image_meshes, sample_params
 from stages.render.textures import check_textures
 from stages.render.truth import face_box_share
 
@@ -254,26 +253,11 @@ def _shard_specs(job: RenderJob, plan: ShardPlan, textures: dict, hdri_paths: di
     model, cfg, pool = job.model, job.cfg, sorted(textures)
     for index in plan.indices:
         p = sample_params(model, pool, index, plan.seed, cfg)
-        g = image_geometry(model, p, cfg)
-        comp, expa = job.tension.weights(g["rest"], g["deformed"])
-        yield ImageSpec(
-            stem=f"{index:06d}",
-            texture_key=p["identity"],
-            textures=textures[p["identity"]],
-            stage_dir=os.path.join(job.stage, p["identity"]),
-            world=g["world"],
-            compression=comp,
-            expansion=expa,
-            camera_matrix=g["camera_matrix"],
-            world_to_camera=g["world_to_camera"],
-            K=g["K"],
-            focal_length=p["focal_length"],
-            hdri=hdri_paths[p["hdri"]],
-            hdri_rotation=p["hdri_rotation"],
-            hdri_strength=p["hdri_strength"],
-            render_seed=p["render_seed"],
-            info={**p, **framing_info(g)},
-        )
+        rest, deformed = image_meshes(model, p)
+        staged = StagedTextures(p["identity"], textures[p["identity"]],
+                                os.path.join(job.stage, p["identity"]))  # fmt: skip
+        yield job.posed_spec(p, rest, deformed, staged, stem=f"{index:06d}", info=p,
+                             hdris=hdri_paths)  # fmt: skip
 
 
 def _render_images(job: RenderJob, plan: ShardPlan, textures, hdri_paths, kept, progress):

@@ -15,8 +15,7 @@ import cv2
 import numpy as np
 
 from stages.errors import InputError
-from stages.evaluate.fidelity import STRONG, face_mask
-from stages.imageio import read_image
+from stages.evaluate.fidelity import STRONG, face_mask, read_compression, read_segmentation
 from stages.report.figures import BAND
 
 #: Images smaller than this are enlarged by a whole factor (nearest pixel) to at least it.
@@ -28,10 +27,8 @@ GAIN = 8.0
 def strong_share(folder, stem: str) -> float:
     """Share of the face pixels of image ``stem`` with a compression weight >= ``STRONG`` (0.5)."""
     folder = Path(folder)
-    seg = np.rint(read_image(folder / f"{stem}_seg.png")[..., 0] * 255.0).astype(np.int64)
-    with np.load(folder / f"{stem}_weights.npz") as w:
-        compression = np.asarray(w["image"], np.float64)[..., 0]
-    face = face_mask(seg)
+    compression = read_compression(folder / f"{stem}_weights.npz")
+    face = face_mask(read_segmentation(folder / f"{stem}_seg.png"))
     return float(np.mean(compression[face] >= STRONG)) if face.any() else 0.0
 
 

@@ -27,7 +27,7 @@ rule fidelity:
         "../../environment.yml"
     threads: 2
     resources:
-        mem_mb=render_mem(FIDELITY_RESOLUTION),
+        mem_mb=fidelity_mem,
         runtime=runtime_request(RENDER_MINUTES),
         tmpdir=job_tmpdir("fidelity"),
     script:

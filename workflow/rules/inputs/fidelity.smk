@@ -23,8 +23,7 @@ def fidelity_outputs():
     return [layout.FIDELITY_TABLE] + [layout.fidelity_figure(f, i) for f, i in FIDELITY_FOLDERS]
 
 
-#: The largest image side of the fidelity framings (their jobs' memory request).
-FIDELITY_RESOLUTION = max(
-    max(r) if isinstance(r, (list, tuple)) else r
-    for r in (fidelity_render(f)["resolution"] for f in FIDELITY_FRAMINGS)
-)
+def fidelity_mem(wildcards, attempt):
+    """Memory request of one fidelity job: a render job at its framing's resolution."""
+    resolution = fidelity_render(wildcards.framing)["resolution"]
+    return render_mem(resolution)(wildcards, attempt)
