@@ -93,10 +93,14 @@ def register_mem_mb(texture_megatexels: float, scan_megapixels: float) -> float:
     )
 
 
-def render_mem_mb(texture_megatexels: float, resolution: int) -> float:
-    """MB one render job needs: its base, the textures and the render buffers."""
+def render_mem_mb(texture_megatexels: float, resolution) -> float:
+    """MB one render job needs: its base, the textures and the render buffers.
+
+    ``resolution`` is the image side (square) or ``[width, height]``, as ``render.resolution``.
+    """
+    w, h = resolution if isinstance(resolution, (list, tuple)) else (resolution, resolution)
     return (
         RENDER_BASE_MB
         + RENDER_PER_MEGATEXEL_MB * texture_megatexels
-        + RENDER_PER_MEGAPIXEL_MB * resolution**2 / 2**20
+        + RENDER_PER_MEGAPIXEL_MB * w * h / 2**20
     )

@@ -38,7 +38,7 @@ def register_mem(wildcards, attempt):
 
 def render_mem(resolution):
     """Resource function of a render job: its base, the textures and the render buffers of
-    ``resolution`` squared pixels, times the attempt (stages.resources)."""
+    ``resolution`` (a side or [width, height]) in pixels, times the attempt (stages.resources)."""
 
     def mem_mb(wildcards, attempt):
         return int(SNAKEMAKE_JOB_MB + resources.render_mem_mb(MEGATEXELS, resolution) * attempt)
